@@ -1,0 +1,22 @@
+"""Registered Gymnasium environments for the gps-agents project (``import envs`` registers them).
+
+See ``envs/README.md`` for the table of tasks and ``envs/core.py`` for the trajectory protocol.
+When you change an env's ``horizon`` kwarg, pass the same ``max_episode_steps`` to ``gym.make``.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from envs.core import AnalyticModelMixin, CostTerms, TrajectoryEnv, parse_condition
+
+__all__ = ["ENV_IDS", "AnalyticModelMixin", "CostTerms", "TrajectoryEnv", "parse_condition"]
+
+# id -> (entry point, horizon)
+_ENVS = {
+    "gps/Pendulum-v0": ("envs.classic.pendulum:PendulumEnv", 100),
+}
+
+ENV_IDS = tuple(_ENVS)
+
+for _env_id, (_entry_point, _horizon) in _ENVS.items():
+    if _env_id not in registry:
+        register(id=_env_id, entry_point=_entry_point, max_episode_steps=_horizon)
