@@ -13,6 +13,9 @@ __all__ = ["ENV_IDS", "AnalyticModelMixin", "CostTerms", "TrajectoryEnv", "parse
 # id -> (entry point, horizon)
 _ENVS = {
     "gps/Pendulum-v0": ("envs.classic.pendulum:PendulumEnv", 100),
+    "gps/CartPole-v0": ("envs.classic.cartpole:CartPoleEnv", 100),
+    "gps/DoubleIntegrator-v0": ("envs.classic.double_integrator:DoubleIntegratorEnv", 100),
+    "gps/DroneRope-v0": ("envs.classic.drone_rope:DroneRopeEnv", 100),
 }
 
 ENV_IDS = tuple(_ENVS)

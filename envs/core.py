@@ -25,7 +25,7 @@ Subclasses implement ``_set_condition``, ``_next_state``, ``_cost_terms``, ``_su
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -88,7 +88,7 @@ class TrajectoryEnv(gym.Env):
     :param observation_dim: dimension of the observation; defaults to the state dimension.
     """
 
-    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 20}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     def __init__(
         self,
@@ -103,7 +103,8 @@ class TrajectoryEnv(gym.Env):
         observation_dim: int | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode={render_mode!r} is not supported; use one of {self.metadata['render_modes']}.")
+            modes = self.metadata["render_modes"]
+            raise ValueError(f"render_mode={render_mode!r} is not supported; use one of {modes}.")
         if horizon < 2:
             raise ValueError(f"horizon must be at least 2 steps, got {horizon}.")
         self.horizon = int(horizon)
@@ -165,7 +166,8 @@ class TrajectoryEnv(gym.Env):
     def cost(self, X: np.ndarray, U: np.ndarray) -> CostTerms:
         """Cost terms of whole trajectories under the current condition.
 
-        :param X: states ``(N, T, dX)`` (or ``(T, dX)``), x_0..x_{T-1}.
+        :param X: states ``(N, T, dX)`` (or ``(T, dX)``), x_0..x_{T-1}. Shorter trajectories (T < horizon)
+            are costed as the first T steps of an episode: their last step is not terminal.
         :param U: actions ``(N, T, dU)`` (or ``(T, dU)``).
         :return: :class:`CostTerms` with leading shape ``(N, T)`` (``(T,)`` for unbatched input).
         """
@@ -180,8 +182,10 @@ class TrajectoryEnv(gym.Env):
         return l[0] if squeeze else l
 
     def initial_state(self, condition: Condition) -> np.ndarray:
-        """The initial state of a condition. Configures the env for it, as :meth:`reset` would."""
+        """The initial state of a condition. Switches the env to that condition (its cost, target and
+        layout), as :meth:`reset` would, without starting an episode; planners call it on their own copy."""
         kind, index = parse_condition(condition, self.num_conditions, self.num_test_conditions)
+        self._current = (kind, index)
         return np.array(self._set_condition(kind, index), dtype=np.float64)
 
     def _check_trajectories(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -247,9 +251,10 @@ class AnalyticModelMixin:
 
     ``dynamics(x, u)`` and ``dynamics_derivatives(x, u)`` are vectorised over any leading shape.
     ``dynamics_hessians`` (second-order terms, for DDP) is optional: envs without it return ``None``.
-    ``jit_step`` is optional too: a numba ``@njit`` function ``(x, u, out) -> None`` for one state,
-    which planners may use to roll out many candidates in compiled code. It must compute exactly what
-    ``dynamics`` computes.
+    ``jit_step`` is optional too: a numba ``@njit`` function ``(x, u, params, out) -> None`` for one
+    state with parameters ``self.jit_params`` (a float64 array), which planners use to roll out many
+    candidates in compiled code. It must compute exactly what ``dynamics`` computes. Assign it as
+    ``jit_step = staticmethod(my_step)``: a bare numba function on a class binds like a method.
     """
 
     jit_step = None

@@ -59,7 +59,7 @@ class PendulumEnv(AnalyticModelMixin, TrajectoryEnv):
     :param render_mode: ``None`` or ``"rgb_array"``.
     """
 
-    jit_step = pendulum_step
+    jit_step = staticmethod(pendulum_step)
 
     def __init__(
         self,
@@ -71,8 +71,8 @@ class PendulumEnv(AnalyticModelMixin, TrajectoryEnv):
         damping: float = 0.05,
         max_torque: float | None = 5.0,
         state_weights: tuple[float, float] = (1.0, 0.1),
-        final_weights: tuple[float, float] = (100.0, 10.0),
-        action_weight: float = 0.1,
+        final_weights: tuple[float, float] = (1000.0, 100.0),
+        action_weight: float = 0.01,
         num_test_conditions: int = 8,
         test_seed: int = 12345,
         render_mode: str | None = None,

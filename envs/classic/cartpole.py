@@ -1,0 +1,227 @@
+"""Cart-pole swing-up with a point-mass pole (``gps/CartPole-v0``).
+
+State x = [p, θ, ṗ, θ̇]: cart position p [m] and pole angle θ [rad], with θ = 0 **upright** and θ = π
+hanging (as in the pendulum env; θ > 0 tilts the pole towards +p). The pole is a point mass m_p at the end
+of a massless rod of length l, at (p + l sin θ, l cos θ). The action is the horizontal force f [N] on the
+cart. With s = sin θ, c = cos θ and D = m_c + m_p s², the Lagrangian equations of motion are
+
+    p̈ = (f + m_p s (l θ̇² − g c)) / D,
+    θ̈ = ((m_c + m_p) g s − f c − m_p l θ̇² s c) / (l D),
+
+the usual point-mass cart-pole written for the hanging angle θ_d = π − θ. Upright (θ = 0) is an unstable
+equilibrium (θ̈ ≈ (m_c + m_p) g θ / (m_c l)), hanging a stable one. The angle is not wrapped, and the cost
+pulls θ to 0. Discretisation: semi-implicit (symplectic) Euler,
+
+    v' = v + dt a(x, u),      q' = q + dt v',      q = (p, θ), v = (ṗ, θ̇).
+
+Defaults: m_c = 1, m_p = 0.2, l = 0.5, g = 9.81, T = 100, dt = 0.05 (5 s), |f| ≤ 10 N (``max_force=None``
+removes the limit).
+
+Cost (per step, GPS convention): l_t = ½ (x − x*)ᵀ Q_t (x − x*) + ½ r f², with Q_t = diag(state_weights) for
+t < T−1 and diag(final_weights) at t = T−1, and the target x* = [p*, 0, 0, 0] (pole upright at rest over
+the target cart position p*).
+
+Conditions: every condition starts hanging at rest with the cart at p = 0, x_0 = [0, π, 0, 0]; the
+condition sets the target p*. Training targets p* ∈ (0, 0.5, −0.5, 1); test targets are drawn once,
+uniformly in [−1, 1], from ``test_seed``.
+
+Success: on x_{T−1}, |wrap(θ)| < 0.05 rad and |p − p*| < 0.05 m.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from envs.core import AnalyticModelMixin, TrajectoryEnv
+from envs.costs import quadratic_cost, schedule_weights
+from envs.rendering import Canvas
+
+UNLIMITED_FORCE = 1e4
+
+TRAIN_TARGETS = np.array([0.0, 0.5, -0.5, 1.0])
+
+
+@nb.njit(cache=True)
+def cartpole_step(x, u, params, out):
+    """One control step for a single state; params = [m_c, m_p, l, g, dt]."""
+    mc, mp, l, g, dt = params[0], params[1], params[2], params[3], params[4]
+    s, c = np.sin(x[1]), np.cos(x[1])
+    w = x[3]
+    den = mc + mp * s * s
+    acc_p = (u[0] + mp * s * (l * w * w - g * c)) / den
+    acc_th = ((mc + mp) * g * s - u[0] * c - mp * l * w * w * s * c) / (l * den)
+    out[2] = x[2] + dt * acc_p
+    out[3] = x[3] + dt * acc_th
+    out[0] = x[0] + dt * out[2]
+    out[1] = x[1] + dt * out[3]
+
+
+class CartPoleEnv(AnalyticModelMixin, TrajectoryEnv):
+    """Cart-pole swing-up to a target cart position (see the module docstring).
+
+    :param horizon: steps per episode.
+    :param dt: seconds per step.
+    :param cart_mass: cart mass m_c [kg].
+    :param pole_mass: point mass m_p at the pole's end [kg].
+    :param length: pole length l [m].
+    :param gravity: g [m/s²].
+    :param max_force: force limit [N]; ``None`` for an (effectively) unlimited force.
+    :param state_weights: running diagonal weights on (p, θ, ṗ, θ̇).
+    :param final_weights: terminal diagonal weights on (p, θ, ṗ, θ̇) at t = T−1.
+    :param action_weight: weight r on f².
+    :param num_test_conditions: how many test targets to draw.
+    :param test_seed: seed of the test targets.
+    :param render_mode: ``None`` or ``"rgb_array"``.
+    """
+
+    jit_step = staticmethod(cartpole_step)
+
+    def __init__(
+        self,
+        horizon: int = 100,
+        dt: float = 0.05,
+        cart_mass: float = 1.0,
+        pole_mass: float = 0.2,
+        length: float = 0.5,
+        gravity: float = 9.81,
+        max_force: float | None = 10.0,
+        state_weights: tuple[float, float, float, float] = (0.1, 0.1, 0.01, 0.01),
+        final_weights: tuple[float, float, float, float] = (100.0, 100.0, 10.0, 10.0),
+        action_weight: float = 0.01,
+        num_test_conditions: int = 8,
+        test_seed: int = 12345,
+        render_mode: str | None = None,
+    ) -> None:
+        limit = UNLIMITED_FORCE if max_force is None else float(max_force)
+        super().__init__(horizon, dt, len(TRAIN_TARGETS), num_test_conditions, 4, [-limit], [limit], render_mode)
+        self.cart_mass, self.pole_mass, self.length, self.gravity = cart_mass, pole_mass, length, gravity
+        self.max_force = max_force
+        self.jit_params = np.array([cart_mass, pole_mass, length, gravity, dt], dtype=np.float64)
+        self.state_weights = np.asarray(state_weights, dtype=np.float64)
+        self.final_weights = np.asarray(final_weights, dtype=np.float64)
+        self.action_weight = float(action_weight)
+        rng = np.random.default_rng(test_seed)
+        self.test_targets = rng.uniform(-1.0, 1.0, num_test_conditions)
+        self.target = np.zeros(4)
+
+    # ----------------------------------------------------------------- model
+    def _acceleration_terms(self, x, u, order: int):
+        """Accelerations a = (p̈, θ̈) and, for order ≥ 1 / 2, their derivatives in z = (θ, θ̇, f).
+
+        Returns ``a (..., 2)``, ``a_z (..., 2, 3)`` and ``a_zz (..., 2, 3, 3)`` (only as far as ``order``).
+        Each acceleration is a quotient N/D with D = m_c + m_p sin²θ depending on θ only.
+        """
+        mc, mp, l, g = self.cart_mass, self.pole_mass, self.length, self.gravity
+        th, w, f = x[..., 1], x[..., 3], u[..., 0]
+        s, c = np.sin(th), np.cos(th)
+        den = mc + mp * s * s
+        n = np.stack([f + mp * s * (l * w * w - g * c), ((mc + mp) * g * s - f * c - mp * l * w * w * s * c) / l], -1)
+        acc = n / den[..., None]
+        if order == 0:
+            return (acc,)
+        zeros, ones = np.zeros_like(th), np.ones_like(th)
+        c2 = c * c - s * s  # cos 2θ
+        # numerator gradients in (θ, θ̇, f), shape (..., 2, 3)
+        n_z = np.stack(
+            [
+                np.stack([mp * l * w * w * c - mp * g * c2, 2 * mp * l * w * s, ones], -1),
+                np.stack([(mc + mp) * g * c + f * s - mp * l * w * w * c2, -2 * mp * l * w * s * c, -c], -1) / l,
+            ],
+            -2,
+        )
+        d_z = np.stack([2 * mp * s * c, zeros, zeros], -1)  # (..., 3)
+        inv = 1.0 / den
+        acc_z = (n_z - acc[..., :, None] * d_z[..., None, :]) * inv[..., None, None]
+        if order == 1:
+            return acc, acc_z
+        # numerator Hessians in (θ, θ̇, f), shape (..., 2, 3, 3)
+        n_zz = np.zeros((*th.shape, 2, 3, 3))
+        n_zz[..., 0, 0, 0] = -mp * l * w * w * s + 4 * mp * g * s * c
+        n_zz[..., 0, 0, 1] = n_zz[..., 0, 1, 0] = 2 * mp * l * w * c
+        n_zz[..., 0, 1, 1] = 2 * mp * l * s
+        n_zz[..., 1, 0, 0] = (-(mc + mp) * g * s + f * c + 4 * mp * l * w * w * s * c) / l
+        n_zz[..., 1, 0, 1] = n_zz[..., 1, 1, 0] = -2 * mp * w * c2
+        n_zz[..., 1, 1, 1] = -2 * mp * s * c
+        n_zz[..., 1, 0, 2] = n_zz[..., 1, 2, 0] = s / l
+        d_zz = np.zeros((*th.shape, 3, 3))
+        d_zz[..., 0, 0] = 2 * mp * c2
+        # (N/D)'' = N''/D − (N' D'ᵀ + D' N'ᵀ)/D² − N D''/D² + 2 N D' D'ᵀ/D³ = (N'' − a' D'ᵀ − D' a'ᵀ − a D'')/D
+        cross = acc_z[..., :, :, None] * d_z[..., None, None, :]
+        cross = cross + np.swapaxes(cross, -1, -2)  # a' D'ᵀ + D' a'ᵀ, exactly symmetric
+        acc_zz = (n_zz - cross - acc[..., :, None, None] * d_zz[..., None, :, :]) * inv[..., None, None, None]
+        return acc, acc_z, acc_zz
+
+    def dynamics(self, x, u):
+        x, u = np.asarray(x, dtype=np.float64), np.asarray(u, dtype=np.float64)
+        (acc,) = self._acceleration_terms(x, u, 0)
+        v_next = x[..., 2:] + self.dt * acc
+        return np.concatenate([x[..., :2] + self.dt * v_next, v_next], axis=-1)
+
+    def dynamics_derivatives(self, x, u):
+        x, u = np.asarray(x, dtype=np.float64), np.asarray(u, dtype=np.float64)
+        _, acc_z = self._acceleration_terms(x, u, 1)
+        dt = self.dt
+        shape = x.shape[:-1]
+        # a depends on x only through θ (index 1) and θ̇ (index 3)
+        acc_x = np.zeros((*shape, 2, 4))
+        acc_x[..., 1] = acc_z[..., 0]
+        acc_x[..., 3] = acc_z[..., 1]
+        fx = np.zeros((*shape, 4, 4))
+        fx[..., 2:, :] = dt * acc_x
+        fx[..., 2, 2] += 1.0
+        fx[..., 3, 3] += 1.0
+        fx[..., :2, :] = dt * fx[..., 2:, :]
+        fx[..., 0, 0] += 1.0
+        fx[..., 1, 1] += 1.0
+        fu = np.zeros((*shape, 4, 1))
+        fu[..., 2:, 0] = dt * acc_z[..., 2]
+        fu[..., :2, 0] = dt * dt * acc_z[..., 2]
+        return fx, fu
+
+    def dynamics_hessians(self, x, u):
+        x, u = np.asarray(x, dtype=np.float64), np.asarray(u, dtype=np.float64)
+        _, _, acc_zz = self._acceleration_terms(x, u, 2)
+        dt = self.dt
+        shape = x.shape[:-1]
+        xi = [1, 3]  # state indices of (θ, θ̇) in z
+        acc_xx = np.zeros((*shape, 2, 4, 4))
+        for i, a in enumerate(xi):
+            for j, b in enumerate(xi):
+                acc_xx[..., a, b] = acc_zz[..., i, j]
+        acc_ux = np.zeros((*shape, 2, 1, 4))
+        acc_ux[..., 0, xi] = acc_zz[..., 2, :2]
+        acc_uu = acc_zz[..., 2:, 2:]
+        scale = np.array([dt * dt, dt * dt, dt, dt])  # position rows get dt², velocity rows dt
+        out = []
+        for a2 in (acc_xx, acc_ux, acc_uu):
+            h = np.concatenate([a2, a2], axis=-3)
+            out.append(h * scale[:, None, None])
+        return tuple(out)
+
+    # ----------------------------------------------------------------- protocol hooks
+    def _set_condition(self, kind, index):
+        p_star = TRAIN_TARGETS[index] if kind == "train" else self.test_targets[index]
+        self.target = np.array([p_star, 0.0, 0.0, 0.0])
+        return np.array([0.0, np.pi, 0.0, 0.0])
+
+    def _cost_terms(self, X, U, t, derivatives):
+        W = schedule_weights(t, self.horizon, self.state_weights, self.final_weights)
+        R = np.full((len(t), 1), self.action_weight)
+        return quadratic_cost(X, U, self.target, W, R, derivatives)
+
+    def _success(self, x_final):
+        theta = (x_final[1] + np.pi) % (2 * np.pi) - np.pi
+        return abs(theta) < 0.05 and abs(x_final[0] - self.target[0]) < 0.05
+
+    def _render_frame(self):
+        l = self.length
+        canvas = Canvas(extent=2.0, center=(0.0, 0.2))
+        p, theta = self._state[0], self._state[1]
+        canvas.line((-2.0, 0.0), (2.0, 0.0), color=(150, 150, 150), width=0.01)
+        canvas.cross((self.target[0], l), 0.05, color=(40, 160, 60))
+        canvas.rectangle((p - 0.15, -0.08), (p + 0.15, 0.08))
+        tip = (p + l * np.sin(theta), l * np.cos(theta))
+        canvas.line((p, 0.0), tip, width=0.03)
+        canvas.circle(tip, 0.06, color=(200, 60, 40))
+        return canvas.to_array()

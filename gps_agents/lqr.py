@@ -1,0 +1,243 @@
+"""The linear-Gaussian core: LQR backward pass, forward pass, expected cost and trajectory KL.
+
+Everything works on a quadratic surrogate of the cost in y = [x; u] (n = dX + dU),
+
+    l_t(y) ≈ ½ yᵀ C_t y + c_tᵀ y + cc_t,
+
+and on linear-Gaussian dynamics x_{t+1} ~ N(F_t y_t + f_t, D_t), with T states x_0..x_{T-1} and T
+actions (the GPS convention: the cost of x_{T-1} is the terminal cost and V_T = 0). Arrays may carry
+leading batch axes (one per condition); a batch is solved by one call.
+
+* :func:`backward_pass` — Riccati recursion (compiled, see :mod:`gps_agents.riccati`) with optional
+  Levenberg-Marquardt regularisation of Q_uu, box limits on u (a box QP per step, Tassa et al. 2014) and
+  second-order dynamics terms (DDP).
+* :func:`anchor_surrogate` — the KL-regularised surrogate (c − η log p̄(u|x)) / (η + ν) of LQR-FLM,
+  MDGPS and PILQR (reference/gps_codebase.md §2.6); its LQR solution is the max-entropy controller
+  N(K x + k, Q̃_uu⁻¹) given by :func:`controller_from_backward`.
+* :func:`forward_pass` — state-action marginals under a TVLG controller and linear-Gaussian dynamics.
+* :func:`expected_cost` — the Laplace estimate E[l_t] under those marginals.
+* :func:`trajectory_kl` — KL(p_new(τ) ‖ p_old(τ)) for two controllers sharing dynamics and x_0.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from gps_agents.linear_gaussian import LinearGaussianController, symmetrize
+from gps_agents.riccati import backward_batch, backward_loop
+
+
+class BackwardResult(NamedTuple):
+    """Output of :func:`backward_pass` (leading batch axes as in the input)."""
+
+    K: np.ndarray  #: gains ``(..., T, dU, dX)``
+    k: np.ndarray  #: feedforward ``(..., T, dU)``
+    Quu: np.ndarray  #: regularised Q_uu ``(..., T, dU, dU)``, the controller's precision
+    Vxx: np.ndarray  #: value Hessians ``(..., T, dX, dX)``
+    Vx: np.ndarray  #: value gradients ``(..., T, dX)``
+    expected_reduction: np.ndarray  #: ``(..., 2)``: Σ kᵀQ_u and ½ Σ kᵀQ_uu k
+    failed_step: np.ndarray  #: ``(...)`` int: -1, or the step whose Q_uu was not positive definite
+
+    @property
+    def ok(self) -> bool:
+        return bool(np.all(self.failed_step < 0))
+
+
+class StateActionMarginals(NamedTuple):
+    """Gaussian marginals of y_t = [x_t; u_t]."""
+
+    mean: np.ndarray  #: ``(..., T, n)``
+    cov: np.ndarray  #: ``(..., T, n, n)``
+
+
+def backward_pass(
+    F: np.ndarray,
+    f: np.ndarray,
+    C: np.ndarray,
+    c: np.ndarray,
+    reg: float | np.ndarray = 0.0,
+    u_lower: np.ndarray | None = None,
+    u_upper: np.ndarray | None = None,
+    k_init: np.ndarray | None = None,
+    dynamics_hessians: np.ndarray | None = None,
+    control_noise: np.ndarray | None = None,
+    u_nominal: np.ndarray | None = None,
+) -> BackwardResult:
+    """Solve the LQR problem backwards in time.
+
+    :param F: dynamics matrices ``(..., T, dX, n)``; F at t = T-1 is unused (V_T = 0).
+    :param f: dynamics offsets ``(..., T, dX)``.
+    :param C: cost Hessians ``(..., T, n, n)``.
+    :param c: cost gradients ``(..., T, n)``.
+    :param reg: μ added to the diagonal of Q_uu before the gains are computed (scalar or per batch).
+    :param u_lower: lower bounds on u (in the coordinates of the problem) ``(..., T, dU)``; enables
+        the box QP together with ``u_upper``.
+    :param u_upper: upper bounds on u ``(..., T, dU)``.
+    :param k_init: warm start of the box QP ``(..., T, dU)`` (default zeros).
+    :param dynamics_hessians: second derivatives of the dynamics ``(..., T, dX, n, n)`` (DDP).
+    :param control_noise: variances ``(dU,)`` of multiplicative control noise x' += F_u diag(u) ε (iLQG,
+        Todorov & Li 2005); needs ``u_nominal``, the absolute actions around which δu is taken.
+    :param u_nominal: ``(..., T, dU)`` nominal actions (only used with ``control_noise``).
+    :return: :class:`BackwardResult`; check ``failed_step`` (a non-PD Q_uu stops the pass).
+    """
+    F = np.ascontiguousarray(F, dtype=np.float64)
+    batch = F.shape[:-3]
+    T, dX, n = F.shape[-3:]
+    dU = n - dX
+    B = int(np.prod(batch))
+
+    def flat(a, shape):
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), (*batch, *shape))).reshape(
+            B, *shape
+        )
+
+    Fb, fb, Cb, cb = flat(F, (T, dX, n)), flat(f, (T, dX)), flat(C, (T, n, n)), flat(c, (T, n))
+    use_box = u_lower is not None or u_upper is not None
+    lower = flat(-np.inf if u_lower is None else u_lower, (T, dU))
+    upper = flat(np.inf if u_upper is None else u_upper, (T, dU))
+    use_hessian = dynamics_hessians is not None
+    H = flat(dynamics_hessians, (T, dX, n, n)) if use_hessian else np.zeros((B, T, 0, 0, 0))
+    regb = flat(reg, ())
+    noise_u = np.zeros(dU) if control_noise is None else np.ascontiguousarray(control_noise, dtype=np.float64)
+    u_nom = flat(0.0 if u_nominal is None else u_nominal, (T, dU))
+    K = np.zeros((B, T, dU, dX))
+    k = flat(0.0 if k_init is None else k_init, (T, dU)).copy()
+    Quu = np.zeros((B, T, dU, dU))
+    Vxx = np.zeros((B, T, dX, dX))
+    Vx = np.zeros((B, T, dX))
+    dV = np.zeros((B, 2))
+    status = np.empty(B, dtype=np.int64)
+    if B == 1:  # skip the thread pool for a single problem
+        status[0] = backward_loop(Fb[0], fb[0], Cb[0], cb[0], regb[0], H[0], use_hessian, noise_u, u_nom[0],
+                                  lower[0], upper[0], use_box, K[0], k[0], Quu[0], Vxx[0], Vx[0], dV[0])
+    else:
+        backward_batch(Fb, fb, Cb, cb, regb, H, use_hessian, noise_u, u_nom, lower, upper, use_box, K, k, Quu, Vxx,
+                       Vx, dV, status)
+    return BackwardResult(
+        K.reshape(*batch, T, dU, dX), k.reshape(*batch, T, dU), Quu.reshape(*batch, T, dU, dU),
+        Vxx.reshape(*batch, T, dX, dX), Vx.reshape(*batch, T, dX), dV.reshape(*batch, 2), status.reshape(batch),
+    )
+
+
+def controller_from_backward(result: BackwardResult) -> LinearGaussianController:
+    """The max-entropy controller N(K x + k, Q_uu⁻¹) of a successful backward pass."""
+    return LinearGaussianController.from_precision(result.K, result.k, result.Quu)
+
+
+def policy_log_quadratic(anchor: LinearGaussianController) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """−log p̄(u|x) as a quadratic in y = [x; u]: ½ yᵀ M y + vᵀ y + const.
+
+    :return: ``(M (..., T, n, n), v (..., T, n), c (..., T))`` with M = [[K̄ᵀP̄K̄, −K̄ᵀP̄], [−P̄K̄, P̄]],
+        v = [K̄ᵀP̄k̄; −P̄k̄] and c = ½ k̄ᵀP̄k̄ + ½ log|2πΣ̄| (the constant matters for the KL).
+    """
+    K, k, P = anchor.K, anchor.k, anchor.precision
+    PK = P @ K
+    M = np.concatenate(
+        [np.concatenate([np.swapaxes(K, -1, -2) @ PK, -np.swapaxes(PK, -1, -2)], axis=-1),
+         np.concatenate([-PK, P], axis=-1)],
+        axis=-2,
+    )
+    Pk = np.einsum("...ij,...j->...i", P, k)
+    v = np.concatenate([np.einsum("...ji,...j->...i", K, Pk), -Pk], axis=-1)
+    logdet = 2.0 * np.log(np.diagonal(anchor.chol, axis1=-2, axis2=-1)).sum(-1)
+    const = 0.5 * np.einsum("...i,...i->...", k, Pk) + 0.5 * (logdet + anchor.dU * np.log(2.0 * np.pi))
+    return symmetrize(M), v, const
+
+
+def anchor_surrogate(
+    C: np.ndarray, c: np.ndarray, anchor: LinearGaussianController, eta: float | np.ndarray, nu: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """The KL-regularised surrogate cost (l(y) − η log p̄(u|x)) / (η + ν) as ``(C̃, c̃)``.
+
+    :param C: cost Hessians ``(..., T, n, n)``.
+    :param c: cost gradients ``(..., T, n)``.
+    :param anchor: the controller p̄ the step stays close to (previous controller or policy linearisation).
+    :param eta: dual variable η of the KL constraint; scalar or one per batch element.
+    :param nu: max-entropy weight ν (0 for plain LQR-FLM).
+    """
+    M, v, _ = policy_log_quadratic(anchor)
+    eta = np.asarray(eta, dtype=np.float64)
+    scale = 1.0 / (eta + nu)
+    w = eta * scale
+    return (C * scale[..., None, None, None] + M * w[..., None, None, None],
+            c * scale[..., None, None] + v * w[..., None, None])
+
+
+def forward_pass(
+    controller: LinearGaussianController,
+    F: np.ndarray,
+    f: np.ndarray,
+    D: np.ndarray | None,
+    x0_mean: np.ndarray,
+    x0_cov: np.ndarray,
+) -> StateActionMarginals:
+    """Propagate the Gaussian state-action marginals through time.
+
+    :param controller: TVLG controller ``(..., T, dU, dX)``.
+    :param F: dynamics ``(..., T, dX, n)``.
+    :param f: offsets ``(..., T, dX)``.
+    :param D: process-noise covariances ``(..., T, dX, dX)`` or ``None`` for none.
+    :param x0_mean: initial-state means ``(..., dX)``.
+    :param x0_cov: initial-state covariances ``(..., dX, dX)``.
+    """
+    K, k, S = controller.K, controller.k, controller.cov
+    T, dU, dX = K.shape[-3:]
+    batch = np.broadcast_shapes(K.shape[:-3], F.shape[:-3], np.shape(x0_mean)[:-1])
+    n = dX + dU
+    mean = np.zeros((*batch, T, n))
+    cov = np.zeros((*batch, T, n, n))
+    mu_x = np.broadcast_to(x0_mean, (*batch, dX)).astype(np.float64)
+    sig_x = np.broadcast_to(x0_cov, (*batch, dX, dX)).astype(np.float64)
+    for t in range(T):
+        Kt = K[..., t, :, :]
+        sig_xu = sig_x @ np.swapaxes(Kt, -1, -2)
+        mean[..., t, :dX] = mu_x
+        mean[..., t, dX:] = np.einsum("...ij,...j->...i", Kt, mu_x) + k[..., t, :]
+        cov[..., t, :dX, :dX] = sig_x
+        cov[..., t, :dX, dX:] = sig_xu
+        cov[..., t, dX:, :dX] = np.swapaxes(sig_xu, -1, -2)
+        cov[..., t, dX:, dX:] = Kt @ sig_xu + S[..., t, :, :]
+        if t < T - 1:
+            Ft = F[..., t, :, :]
+            mu_x = np.einsum("...ij,...j->...i", Ft, mean[..., t, :]) + f[..., t, :]
+            sig_x = Ft @ cov[..., t, :, :] @ np.swapaxes(Ft, -1, -2)
+            if D is not None:
+                sig_x = sig_x + D[..., t, :, :]
+            sig_x = symmetrize(sig_x)
+    return StateActionMarginals(mean, cov)
+
+
+def expected_cost(marginals: StateActionMarginals, C: np.ndarray, c: np.ndarray,
+                  cc: np.ndarray | float = 0.0) -> np.ndarray:
+    """E[½ yᵀCy + cᵀy + cc] per step under Gaussian marginals: cc + ½ tr(ΣC) + ½ μᵀCμ + μᵀc → ``(..., T)``."""
+    mu, sig = marginals
+    return (cc + 0.5 * np.einsum("...ij,...ji->...", sig, C) + 0.5 * np.einsum("...i,...ij,...j->...", mu, C, mu)
+            + np.einsum("...i,...i->...", mu, c))
+
+
+def trajectory_kl(new: LinearGaussianController, old: LinearGaussianController,
+                  marginals: StateActionMarginals) -> np.ndarray:
+    """Per-step E_{x_t ~ p_new}[KL(p_new(u_t|x_t) ‖ p_old(u_t|x_t))] → ``(..., T)``.
+
+    With shared dynamics and initial state, the sum over t is KL(p_new(τ) ‖ p_old(τ)).
+
+    :param new: the controller whose state marginals are given.
+    :param old: the reference controller.
+    :param marginals: :func:`forward_pass` of ``new`` (only the state part is used).
+    """
+    dX = new.dX
+    mu_x = marginals.mean[..., :dX]
+    sig_x = marginals.cov[..., :dX, :dX]
+    dK = new.K - old.K
+    dm = np.einsum("...ij,...j->...i", dK, mu_x) + new.k - old.k
+    P = old.precision
+    logdet_new = 2.0 * np.log(np.diagonal(new.chol, axis1=-2, axis2=-1)).sum(-1)
+    logdet_old = 2.0 * np.log(np.diagonal(old.chol, axis1=-2, axis2=-1)).sum(-1)
+    kl = 0.5 * (
+        np.einsum("...ij,...ji->...", P, new.cov) - new.dU + logdet_old - logdet_new
+        + np.einsum("...i,...ij,...j->...", dm, P, dm)
+        + np.einsum("...ji,...jk,...kl,...li->...", dK, P, dK, sig_x)
+    )
+    return np.maximum(kl, 0.0)
