@@ -15,8 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gps_agents.task import TaskInfo
-
 #: ``(conditions (n,), t, states (n, dX), observations (n, dO), noise (n, dU)) -> actions (n, dU)``
 ControllerFn = Callable[[np.ndarray, int, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 

@@ -408,7 +408,7 @@ def test_cartpole_success_rule():
         for _ in range(u.horizon):
             _, _, _, _, info = env.step(np.zeros(1, dtype=np.float32))
         assert info["is_success"] is expected
-    assert u.initial_state(2)[1] == np.pi and u.target[0] == -0.5
+    assert np.array_equal(u.initial_state(2), [0.5, np.pi, 0.0, 0.0]) and np.array_equal(u.target, np.zeros(4))
 
 
 @pytest.mark.parametrize("rest_id", ["gps/DoubleIntegrator-v0", "gps/DroneRope-v0"])
@@ -417,7 +417,8 @@ def test_rest_stays_at_rest(rest_id):
     for c in (0, "test:3"):
         x0 = u.initial_state(c)
         assert np.all(x0[x0.size // 2 :] == 0.0)
-        np.testing.assert_array_equal(_free_run(u, x0), np.broadcast_to(x0, (100, x0.size)))
+        # at rest up to rounding: shifted formations have spring lengths L0 ± 1 ulp
+        np.testing.assert_allclose(_free_run(u, x0), np.broadcast_to(x0, (100, x0.size)), rtol=0, atol=1e-12)
 
 
 def test_drone_rope_starts_at_rest_length_and_conserves_momentum():

@@ -19,7 +19,7 @@ def arm():
 
 def test_model_step_equals_env_transition(arm):
     model = MujocoModel(ArmReachEnv())
-    obs, info = arm.reset(options={"condition": 1})
+    _, info = arm.reset(options={"condition": 1})
     x = info["state"]
     for u in ([0.5, -0.2], [-1.0, 1.0], [0.1, 0.0]):
         _, _, _, _, info = arm.step(np.array(u))

@@ -18,14 +18,15 @@ Defaults: m_c = 1, m_p = 0.2, l = 0.5, g = 9.81, T = 100, dt = 0.05 (5 s), |f| �
 removes the limit).
 
 Cost (per step, GPS convention): l_t = ½ (x − x*)ᵀ Q_t (x − x*) + ½ r f², with Q_t = diag(state_weights) for
-t < T−1 and diag(final_weights) at t = T−1, and the target x* = [p*, 0, 0, 0] (pole upright at rest over
-the target cart position p*).
+t < T−1 and diag(final_weights) at t = T−1, and the target x* = [0, 0, 0, 0] (pole upright at rest over
+the origin).
 
-Conditions: every condition starts hanging at rest with the cart at p = 0, x_0 = [0, π, 0, 0]; the
-condition sets the target p*. Training targets p* ∈ (0, 0.5, −0.5, 1); test targets are drawn once,
-uniformly in [−1, 1], from ``test_seed``.
+Conditions: every condition starts hanging at rest, x_0 = [p_0, π, 0, 0]; the condition sets the start
+p_0, i.e. how far the cart must travel to the target (as in GPS, the task geometry lives in the state,
+so a controller can tell the conditions apart from x_0). Training starts p_0 ∈ (0, −0.5, 0.5, −1); test
+starts are drawn once, uniformly in [−1, 1], from ``test_seed``.
 
-Success: on x_{T−1}, |wrap(θ)| < 0.05 rad and |p − p*| < 0.05 m.
+Success: on x_{T−1}, |wrap(θ)| < 0.05 rad and |p| < 0.05 m.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from envs.rendering import Canvas
 
 UNLIMITED_FORCE = 1e4
 
-TRAIN_TARGETS = np.array([0.0, 0.5, -0.5, 1.0])
+TRAIN_STARTS = np.array([0.0, -0.5, 0.5, -1.0])
 
 
 @nb.njit(cache=True)
@@ -58,7 +59,7 @@ def cartpole_step(x, u, params, out):
 
 
 class CartPoleEnv(AnalyticModelMixin, TrajectoryEnv):
-    """Cart-pole swing-up to a target cart position (see the module docstring).
+    """Cart-pole swing-up from a start cart position to the origin (see the module docstring).
 
     :param horizon: steps per episode.
     :param dt: seconds per step.
@@ -70,8 +71,8 @@ class CartPoleEnv(AnalyticModelMixin, TrajectoryEnv):
     :param state_weights: running diagonal weights on (p, θ, ṗ, θ̇).
     :param final_weights: terminal diagonal weights on (p, θ, ṗ, θ̇) at t = T−1.
     :param action_weight: weight r on f².
-    :param num_test_conditions: how many test targets to draw.
-    :param test_seed: seed of the test targets.
+    :param num_test_conditions: how many test starts to draw.
+    :param test_seed: seed of the test starts.
     :param render_mode: ``None`` or ``"rgb_array"``.
     """
 
@@ -94,7 +95,7 @@ class CartPoleEnv(AnalyticModelMixin, TrajectoryEnv):
         render_mode: str | None = None,
     ) -> None:
         limit = UNLIMITED_FORCE if max_force is None else float(max_force)
-        super().__init__(horizon, dt, len(TRAIN_TARGETS), num_test_conditions, 4, [-limit], [limit], render_mode)
+        super().__init__(horizon, dt, len(TRAIN_STARTS), num_test_conditions, 4, [-limit], [limit], render_mode)
         self.cart_mass, self.pole_mass, self.length, self.gravity = cart_mass, pole_mass, length, gravity
         self.max_force = max_force
         self.jit_params = np.array([cart_mass, pole_mass, length, gravity, dt], dtype=np.float64)
@@ -102,7 +103,7 @@ class CartPoleEnv(AnalyticModelMixin, TrajectoryEnv):
         self.final_weights = np.asarray(final_weights, dtype=np.float64)
         self.action_weight = float(action_weight)
         rng = np.random.default_rng(test_seed)
-        self.test_targets = rng.uniform(-1.0, 1.0, num_test_conditions)
+        self.test_starts = rng.uniform(-1.0, 1.0, num_test_conditions)
         self.target = np.zeros(4)
 
     # ----------------------------------------------------------------- model
@@ -201,9 +202,8 @@ class CartPoleEnv(AnalyticModelMixin, TrajectoryEnv):
 
     # ----------------------------------------------------------------- protocol hooks
     def _set_condition(self, kind, index):
-        p_star = TRAIN_TARGETS[index] if kind == "train" else self.test_targets[index]
-        self.target = np.array([p_star, 0.0, 0.0, 0.0])
-        return np.array([0.0, np.pi, 0.0, 0.0])
+        p0 = TRAIN_STARTS[index] if kind == "train" else self.test_starts[index]
+        return np.array([p0, np.pi, 0.0, 0.0])
 
     def _cost_terms(self, X, U, t, derivatives):
         W = schedule_weights(t, self.horizon, self.state_weights, self.final_weights)

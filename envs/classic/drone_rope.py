@@ -23,10 +23,12 @@ Cost (per step, GPS convention): l_t = ½ (x − x*)ᵀ Q_t (x − x*) + ½ r u�
 t < T−1 and diag(final_weights) at t = T−1 (each given as (position weight, velocity weight) or as 12
 values), x* the target formation at rest.
 
-Conditions: every condition starts at rest in a straight line along x at rest-length spacing, drones at
-(−L0, 0), (0, 0), (L0, 0). The target is the same formation shifted by an offset, at rest: (1, 0), (0, 1),
-(−1, 0), (0, −1) for the 4 training conditions; the test offsets are drawn once from ``test_seed`` (angle
-uniform in [0, 2π), length uniform in [0.5, 1.5]).
+Conditions: the target is the formation in a straight line along x at rest-length spacing, drones at
+(−L0, 0), (0, 0), (L0, 0), at rest. Each condition starts the same formation at rest, shifted by an offset
+from the target (so the conditions differ in x_0, as in GPS, and a controller can tell them apart):
+−(1, 0), −(0, 1), −(−1, 0), −(0, −1) for the 4 training conditions, i.e. the formation travels by (1, 0),
+(0, 1), (−1, 0), (0, −1); the test offsets are drawn once from ``test_seed`` (angle uniform in [0, 2π),
+length uniform in [0.5, 1.5]).
 
 Success: on x_{T−1}, every drone within 0.05 m of its target and every drone's speed below 0.1 m/s.
 """
@@ -227,8 +229,8 @@ class DroneRopeEnv(AnalyticModelMixin, TrajectoryEnv):
     # ----------------------------------------------------------------- protocol hooks
     def _set_condition(self, kind, index):
         self.offset = (TRAIN_OFFSETS if kind == "train" else self.test_offsets)[index].copy()
-        self.target = np.concatenate([(self.formation + self.offset).ravel(), np.zeros(2 * NUM_DRONES)])
-        return np.concatenate([self.formation.ravel(), np.zeros(2 * NUM_DRONES)])
+        self.target = np.concatenate([self.formation.ravel(), np.zeros(2 * NUM_DRONES)])
+        return np.concatenate([(self.formation - self.offset).ravel(), np.zeros(2 * NUM_DRONES)])
 
     def _cost_terms(self, X, U, t, derivatives):
         W = schedule_weights(t, self.horizon, self.state_weights, self.final_weights)
@@ -242,10 +244,10 @@ class DroneRopeEnv(AnalyticModelMixin, TrajectoryEnv):
         return bool(np.all(distances < SUCCESS_DISTANCE) and np.all(speeds < SUCCESS_SPEED))
 
     def _render_frame(self):
-        center = 0.5 * self.offset
+        center = -0.5 * self.offset
         canvas = Canvas(extent=max(1.0, 0.5 * np.linalg.norm(self.offset) + self.rest_length + 0.6),
                         center=(float(center[0]), float(center[1])))
-        for target in (self.formation + self.offset):
+        for target in self.formation:
             canvas.cross(tuple(target), 0.05, color=(40, 160, 60))
         positions = self._state[: 2 * NUM_DRONES].reshape(NUM_DRONES, 2)
         for i, j in SPRINGS:

@@ -36,9 +36,8 @@ def private_model_env(venv: VecEnv) -> Any:
     raise ValueError("ILQG needs its own copy of the env as a model: register the env (gym.make) or use a DummyVecEnv.")
 
 
-def make_known_model(venv: VecEnv) -> KnownModel:
-    """The planner's model of a VecEnv's task: analytic envs directly, MuJoCo envs through MuJoCo."""
-    env = private_model_env(venv)
+def make_known_model(env: Any) -> KnownModel:
+    """The planner's model over an (unwrapped) env: analytic envs directly, MuJoCo envs through MuJoCo."""
     if not missing_model_attributes(env):
         return AnalyticModel(env)
     if hasattr(env, "model") and hasattr(env, "data") and callable(getattr(env, "cost", None)):
@@ -65,6 +64,8 @@ class ILQG(TrajectoryAlgorithm):
         ``None`` executes the TVLG plan as it is.
     :param mpc_iterations: solver iterations per MPC replan.
     :param execution_noise: scale of the controller's Gaussian noise Q_uu⁻¹ while executing (0: deterministic).
+    :param model_env: the env instance to plan on (default: a fresh copy of ``env``); pass a different one to
+        plan on an approximate model. Not saved with the agent.
     :param conditions: condition labels to train on (default: all training conditions).
     :param seed: seed of the agent's random numbers.
     :param verbose: 0 silent, 1 training info.
@@ -88,6 +89,7 @@ class ILQG(TrajectoryAlgorithm):
         mpc_replan_every: int | None = None,
         mpc_iterations: int = 5,
         execution_noise: float = 0.0,
+        model_env: gym.Env | None = None,
         conditions: list[Any] | None = None,
         seed: int | None = None,
         verbose: int = 0,
@@ -107,6 +109,7 @@ class ILQG(TrajectoryAlgorithm):
         self.mpc_iterations = int(mpc_iterations)
         self.execution_noise = float(execution_noise)
         self._model: KnownModel | None = None
+        self._model_env = None if model_env is None else model_env.unwrapped
         super().__init__(policy, env, num_samples, conditions, None, seed, verbose, tensorboard_log, policy_kwargs,
                          device, _init_setup_model)
 
@@ -138,7 +141,8 @@ class ILQG(TrajectoryAlgorithm):
         if self._model is None:
             if self.env is None:
                 raise ValueError("ILQG needs an env to plan on; pass env= to load() or call set_env().")
-            self._model = make_known_model(self.env)
+            env = self._model_env if self._model_env is not None else private_model_env(self.env)
+            self._model = make_known_model(env)
         return self._model
 
     def controllers(self) -> LinearGaussianController:

@@ -1,0 +1,74 @@
+"""Evaluation over conditions: one sub-env pinned to each condition, SB3's ``evaluate_policy`` on top.
+
+Works for any agent with SB3's ``predict`` (ours and the SB3 baselines) on ``gps/*`` envs, whose sticky
+conditions keep each sub-env on its condition across resets. The cost of an episode is −return.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+
+def pinned_env(make_env: Callable[[], gym.Env], condition: Any) -> gym.Env:
+    """A Monitor-wrapped env whose resets all start ``condition`` (sticky condition of the protocol)."""
+    env = Monitor(make_env())
+    env.reset(options={"condition": condition})
+    return env
+
+
+def condition_vec_env(make_env: Callable[[], gym.Env], conditions: Sequence[Any]) -> DummyVecEnv:
+    """A DummyVecEnv with sub-env i pinned to ``conditions[i]``.
+
+    :param make_env: builds one env, e.g. ``lambda: gym.make("gps/Pendulum-v0")``.
+    :param conditions: condition labels (``0``, ``"test:3"``, …).
+    """
+    return DummyVecEnv([lambda c=c: pinned_env(make_env, c) for c in conditions])
+
+
+def evaluate_conditions(model, make_env: Callable[[], gym.Env], conditions: Sequence[Any],
+                        episodes_per_condition: int = 1, deterministic: bool = True) -> dict[str, Any]:
+    """Mean ± std of cost, return and success over episodes and conditions.
+
+    :param model: anything with SB3's ``predict``.
+    :param make_env: builds one env.
+    :param conditions: condition labels to evaluate on.
+    :param episodes_per_condition: episodes from each condition.
+    :param deterministic: deterministic actions.
+    :return: dict with ``cost_mean``, ``cost_std``, ``return_mean``, ``return_std``, ``success_rate``
+        (NaN if the env does not report success) and per-condition lists.
+    """
+    conditions = list(conditions)
+    returns, successes = [], []
+    for condition in conditions:
+        venv = condition_vec_env(make_env, [condition])
+        outcome: list[float] = []
+
+        def record(local_vars: dict[str, Any], _globals: dict[str, Any], outcome=outcome) -> None:
+            if local_vars["done"] and "is_success" in local_vars["info"]:
+                outcome.append(float(local_vars["info"]["is_success"]))
+
+        ep_returns, _ = evaluate_policy(model, venv, n_eval_episodes=episodes_per_condition,
+                                        deterministic=deterministic, return_episode_rewards=True, callback=record)
+        venv.close()
+        returns.append(np.asarray(ep_returns, dtype=np.float64))
+        successes.append(np.asarray(outcome, dtype=np.float64) if outcome else np.full(len(ep_returns), np.nan))
+    all_returns = np.concatenate(returns)
+    all_success = np.concatenate(successes)
+    return {
+        "conditions": conditions,
+        "episodes": int(all_returns.size),
+        "return_mean": float(all_returns.mean()),
+        "return_std": float(all_returns.std()),
+        "cost_mean": float(-all_returns.mean()),
+        "cost_std": float(all_returns.std()),
+        "success_rate": float(np.nanmean(all_success)) if np.isfinite(all_success).any() else float("nan"),
+        "per_condition_return": [float(r.mean()) for r in returns],
+        "per_condition_success": [float(np.nanmean(s)) if np.isfinite(s).any() else float("nan") for s in successes],
+    }

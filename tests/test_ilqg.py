@@ -1,0 +1,106 @@
+"""ILQG on the classic systems: swing-ups, limits respected in the plan, convergence, MPC, DDP/iLQG."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs  # noqa: F401  (registers gps/*)
+from gps_agents import ILQG
+from gps_agents.known_model.ilqr import ILQROptions, ilqr
+from gps_agents.known_model.model import AnalyticModel
+
+
+def wrapped_angle(phi):
+    return (phi + np.pi) % (2 * np.pi) - np.pi
+
+
+def iterations_to(history, rel=1e-3):
+    h = np.asarray(history)
+    return int(np.argmax(h <= h[-1] * (1 + rel)))
+
+
+def test_torque_limited_pendulum_pumps_up_and_holds_upright():
+    env = gym.make("gps/Pendulum-v0")
+    limit = env.unwrapped.max_torque
+    assert limit < env.unwrapped.mass * env.unwrapped.gravity * env.unwrapped.length  # cannot lift directly
+    agent = ILQG(env=env, seed=0)
+    agent.learn(2 * 4 * 100)  # two iterations: execute the initial plan, plan, execute the plan
+    samples = agent.last_samples
+    X, U = samples.X[0, 0], samples.U[0, 0]  # condition 0: hanging at rest, as executed on the env
+    assert np.allclose(X[0], [np.pi, 0.0])
+    assert abs(wrapped_angle(X[-1, 0])) < 0.05 and abs(X[-1, 1]) < 0.1
+    assert np.all(np.abs(agent.U_nominal) <= limit + 1e-12)  # the plan itself respects the limit
+    assert np.isclose(np.abs(U).max(), limit)  # ... and needs all of it
+    assert np.count_nonzero(np.diff(np.sign(X[:, 1])) != 0) >= 2  # it swings back and forth (pumps)
+    assert np.all(samples.success == 1.0)
+
+
+def test_unlimited_pendulum_converges_to_1e3_within_10_iterations():
+    model = AnalyticModel(gym.make("gps/Pendulum-v0", max_torque=None).unwrapped)
+    for condition in range(model.env.num_conditions):
+        x0 = model.set_condition(condition)
+        res = ilqr(model, x0, np.zeros((100, 1)), ILQROptions(max_iter=300, tol_rel_cost=1e-10))
+        assert res.converged
+        assert iterations_to(res.cost_history) <= 10, (condition, res.cost_history[:15])
+
+
+def test_cartpole_swings_up_to_the_target_within_150_iterations():
+    env = gym.make("gps/CartPole-v0")
+    agent = ILQG(env=env, seed=0, max_iter=150)
+    agent.learn(2 * env.unwrapped.num_conditions * 100)
+    X = agent.last_samples.X[:, 0, -1]  # final state x_{T-1} of each condition, executed on the env
+    assert np.all(np.abs(wrapped_angle(X[:, 1])) < 0.05)
+    assert np.all(np.abs(X[:, 0]) < 0.05)  # the cart reached the target, the origin
+
+
+@pytest.mark.parametrize("method", ["ilqr", "ilqg", "ddp"])
+def test_every_method_solves_the_unlimited_swing_up(method):
+    model = AnalyticModel(gym.make("gps/Pendulum-v0", max_torque=None).unwrapped)
+    x0 = model.set_condition(0)
+    res = ilqr(model, x0, np.zeros((100, 1)), ILQROptions(method=method, max_iter=300))
+    assert res.converged and model.env._success(res.X[-1])
+
+
+def test_ddp_uses_second_order_terms_and_ilqg_the_control_noise():
+    model = AnalyticModel(gym.make("gps/Pendulum-v0", max_torque=None).unwrapped)
+    x0 = model.set_condition(0)
+    runs = {m: ilqr(model, x0, np.zeros((100, 1)), ILQROptions(method=m, max_iter=3, tol_rel_cost=0))
+            for m in ("ilqr", "ilqg", "ddp")}
+    assert runs["ddp"].cost_history[-1] != runs["ilqr"].cost_history[-1]
+    # multiplicative control noise makes large actions costlier: iLQG's plan uses less torque
+    noisy = ilqr(model, x0, np.zeros((100, 1)), ILQROptions(method="ilqg", control_noise=0.5, max_iter=100))
+    plain = ilqr(model, x0, np.zeros((100, 1)), ILQROptions(method="ilqr", max_iter=100))
+    assert np.sum(noisy.U ** 2) < np.sum(plain.U ** 2)
+
+
+class Kick(gym.Wrapper):
+    """Knocks the pendulum with an angular-velocity kick mid-episode (a disturbance the plan does not know)."""
+
+    def __init__(self, env, t_kick=40, kick=8.0):
+        super().__init__(env)
+        self.t_kick, self.kick = t_kick, kick
+
+    def step(self, action):
+        if self.env.unwrapped._t == self.t_kick:
+            self.env.unwrapped._state[1] += self.kick
+        return self.env.step(action)
+
+
+def test_mpc_replanning_recovers_from_a_kick_that_defeats_the_feedback_plan():
+    final = {}
+    for replan in (None, 5):
+        agent = ILQG(env=Kick(gym.make("gps/Pendulum-v0")), mpc_replan_every=replan, mpc_iterations=20, seed=0,
+                     conditions=[0])
+        agent.learn(2 * 100)
+        final[replan] = agent.last_samples
+    x_open, x_mpc = final[None].X[0, 0, -1], final[5].X[0, 0, -1]
+    assert abs(wrapped_angle(x_open[0])) > 0.5  # the TVLG plan alone falls over
+    assert abs(wrapped_angle(x_mpc[0])) < 0.05 and abs(x_mpc[1]) < 0.1
+    assert final[5].success[0, 0] == 1.0
+
+
+def test_plan_costs_are_what_the_env_charges():
+    env = gym.make("gps/DoubleIntegrator-v0")
+    agent = ILQG(env=env, seed=0)
+    agent.learn(2 * 4 * 100)
+    np.testing.assert_allclose(agent.last_samples.total_cost()[:, 0], agent.plan_cost, rtol=1e-9)
