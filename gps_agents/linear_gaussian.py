@@ -128,3 +128,16 @@ class LinearGaussianController:
         z = np.einsum("tij,ntj->nti", np.linalg.inv(self.chol), diff)
         logdet = 2.0 * np.log(np.diagonal(self.chol, axis1=-2, axis2=-1)).sum(-1)
         return -0.5 * (np.sum(z * z, axis=-1) + logdet + self.dU * np.log(2.0 * np.pi))
+
+
+CONTROLLER_FIELDS = ("K", "k", "cov", "chol", "precision")
+
+
+def controller_arrays(controller: LinearGaussianController, prefix: str = "") -> dict[str, np.ndarray]:
+    """The controller's five arrays under ``prefix`` (for saving: restoring them is bit-exact)."""
+    return {f"{prefix}{name}": getattr(controller, name) for name in CONTROLLER_FIELDS}
+
+
+def controller_from_arrays(arrays: dict[str, np.ndarray], prefix: str = "") -> LinearGaussianController:
+    """The inverse of :func:`controller_arrays`."""
+    return LinearGaussianController(*(np.array(arrays[f"{prefix}{name}"]) for name in CONTROLLER_FIELDS))

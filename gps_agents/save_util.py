@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import pathlib
 import zipfile
 from typing import Any
@@ -58,6 +59,17 @@ def save_archive(path, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> p
     with zipfile.ZipFile(target, "w", compression=zipfile.ZIP_DEFLATED) as archive:
         archive.writestr("meta.json", json.dumps({"format": FORMAT, **meta}, indent=1))
         archive.writestr("arrays.npz", buffer.getvalue())
+    return target
+
+
+def save_archive_atomic(path, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> pathlib.Path:
+    """:func:`save_archive` to a temporary file, then rename it over ``path`` (never a half-written file)."""
+    target = _as_path(path)
+    if not isinstance(target, pathlib.Path):
+        raise TypeError("Atomic saves need a file path.")
+    tmp = target.with_name(f".{target.name}.tmp")
+    save_archive(tmp, meta, arrays)
+    os.replace(tmp, target)
     return target
 
 

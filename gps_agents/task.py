@@ -7,11 +7,13 @@ Box action space works with less: the state is the observation, the horizon is t
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 
 @dataclass
@@ -97,3 +99,16 @@ class TaskInfo:
     def from_json(cls, d: dict[str, Any]) -> TaskInfo:
         return cls(int(d["horizon"]), int(d["state_dim"]), int(d["action_dim"]), list(d["conditions"]),
                    bool(d["protocol"]), np.asarray(d["x0"], dtype=np.float64))
+
+
+def private_env_copy(venv: VecEnv) -> Any:
+    """A fresh, unwrapped copy of the VecEnv's first env, owned by the agent (a planner's model, or where
+    it evaluates cost derivatives), so it never disturbs the episodes the agent runs."""
+    spec = venv.get_attr("spec", [0])[0]
+    if spec is not None and spec.id in gym.registry:
+        kwargs = {k: v for k, v in spec.kwargs.items() if k != "render_mode"}
+        return gym.make(spec.id, **kwargs).unwrapped
+    if isinstance(venv, DummyVecEnv):
+        return copy.deepcopy(venv.envs[0].unwrapped)
+    raise ValueError("The agent needs its own copy of the env (a model, or for cost derivatives): register the env "
+                     "(gym.make) or use a DummyVecEnv.")

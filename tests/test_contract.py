@@ -14,12 +14,13 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import configure
 
 import envs  # noqa: F401
-from gps_agents import ALGOS, ILQG
+from gps_agents import ALGOS, ILQG, LQRFLM
 from gps_agents.evaluation import condition_vec_env
 
 # name -> (env id, constructor kwargs, env steps of two iterations)
 AGENT_CASES = {
     "ilqg": ("gps/DoubleIntegrator-v0", {"max_iter": 30}, 2 * 4 * 100),
+    "lqr_flm": ("gps/DoubleIntegrator-v0", {"num_samples": 2}, 2 * 4 * 2 * 100),
 }
 
 
@@ -42,7 +43,7 @@ def trained(case, seed=0, **extra):
 
 
 def test_algos_table_names_every_agent():
-    assert ALGOS["ilqg"] is ILQG
+    assert ALGOS["ilqg"] is ILQG and ALGOS["lqr_flm"] is LQRFLM
     assert set(AGENT_CASES) == set(ALGOS)
 
 

@@ -99,6 +99,7 @@ class TrajectoryAlgorithm(BaseAlgorithm):
         self.model_steps = 0
         self.task: TaskInfo | None = None
         self._last_samples: TrajectorySamples | None = None
+        self._checkpoint: tuple[Any, int] | None = None
         if _init_setup_model:
             self._setup_model()
 
@@ -146,6 +147,13 @@ class TrajectoryAlgorithm(BaseAlgorithm):
     def _load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
         """Restore what :meth:`_state_arrays` returned."""
 
+    def _resume_arrays(self) -> dict[str, np.ndarray]:
+        """What a resume checkpoint adds to :meth:`_state_arrays` (dynamics priors, last fits, …)."""
+        return {}
+
+    def _load_resume_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        """Restore what :meth:`_resume_arrays` returned."""
+
     # ------------------------------------------------------------------ learning
     def learn(
         self: SelfTrajectoryAlgorithm,
@@ -190,6 +198,8 @@ class TrajectoryAlgorithm(BaseAlgorithm):
         self.iteration += 1
         self._last_samples = samples
         self._record(samples, values, sampled - started, time.perf_counter() - sampled)
+        if self._checkpoint is not None and self.iteration % self._checkpoint[1] == 0:
+            self.save_checkpoint(self._checkpoint[0])
         return True
 
     def _record(self, samples: TrajectorySamples, values: dict[str, float], sample_s: float, update_s: float) -> None:
@@ -215,13 +225,7 @@ class TrajectoryAlgorithm(BaseAlgorithm):
         self.logger.dump(step=self.num_timesteps)
 
     # ------------------------------------------------------------------ persistence
-    def save(self, path, exclude=None, include=None) -> None:
-        """Write the agent to ``path`` (``.zip`` added if missing) as JSON + numpy arrays, no pickle.
-
-        :param path: file path or writable binary file object.
-        :param exclude: unused (SB3 signature).
-        :param include: unused (SB3 signature).
-        """
+    def _archive(self, resume: bool) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         meta = {
             "class": type(self).__name__,
             "init_kwargs": self._init_kwargs(),
@@ -234,7 +238,65 @@ class TrajectoryAlgorithm(BaseAlgorithm):
         }
         arrays = {f"policy/{name}": t.detach().cpu().numpy() for name, t in self.policy.state_dict().items()}
         arrays.update({f"state/{name}": a for name, a in self._state_arrays().items()})
-        save_util.save_archive(path, meta, arrays)
+        if resume:
+            meta["resume"] = {"rng": self.rng.bit_generator.state, "episode_num": int(self._episode_num)}
+            arrays["resume/torch_rng"] = th.get_rng_state().numpy()
+            arrays.update({f"resume/{name}": a for name, a in self._resume_arrays().items()})
+        return meta, arrays
+
+    def save(self, path, exclude=None, include=None) -> None:
+        """Write the agent to ``path`` (``.zip`` added if missing) as JSON + numpy arrays, no pickle.
+
+        Controllers and networks are saved; dynamics fits and sample buffers are not (see
+        :meth:`save_checkpoint` to resume training exactly).
+
+        :param path: file path or writable binary file object.
+        :param exclude: unused (SB3 signature).
+        :param include: unused (SB3 signature).
+        """
+        save_util.save_archive(path, *self._archive(resume=False))
+
+    def save_checkpoint(self, path) -> None:
+        """Write everything needed to continue training exactly where it stopped: the agent plus its
+        priors, last fits, step sizes, η and RNG states. The file is replaced atomically, so a run
+        killed while writing keeps the previous checkpoint. Resume with :meth:`resume`.
+
+        :param path: file path (``.zip`` added if missing).
+        """
+        save_util.save_archive_atomic(path, *self._archive(resume=True))
+
+    def enable_checkpoints(self, path, every: int = 1) -> None:
+        """Call :meth:`save_checkpoint` to ``path`` after every ``every``-th iteration of ``learn``.
+
+        :param path: checkpoint file.
+        :param every: iterations between checkpoints.
+        """
+        if every < 1:
+            raise ValueError(f"every must be a positive number of iterations, got {every}.")
+        self._checkpoint = (path, int(every))
+
+    @classmethod
+    def resume(cls: type[SelfTrajectoryAlgorithm], path, env: gym.Env | VecEnv | str,
+               **kwargs) -> SelfTrajectoryAlgorithm:
+        """Rebuild an agent from :meth:`save_checkpoint` to continue training with ``learn(...,
+        reset_num_timesteps=False)``; the continued run equals an uninterrupted one with the same seed.
+
+        :param path: the checkpoint.
+        :param env: the env to continue on.
+        :param kwargs: constructor arguments to override.
+        """
+        agent = cls.load(path, env=env, **kwargs)
+        meta, arrays = save_util.load_archive(path)
+        if "resume" not in meta:
+            raise save_util.UnsafeOrCorruptFileError(
+                f"{path} is a plain save, not a resume checkpoint; write one with save_checkpoint() or "
+                "enable_checkpoints()."
+            )
+        agent.rng.bit_generator.state = meta["resume"]["rng"]
+        agent._episode_num = int(meta["resume"]["episode_num"])
+        th.set_rng_state(th.as_tensor(arrays["resume/torch_rng"]))
+        agent._load_resume_arrays({name[len("resume/"):]: a for name, a in arrays.items() if name.startswith("resume/")})
+        return agent
 
     @classmethod
     def load(cls: type[SelfTrajectoryAlgorithm], path, env: gym.Env | VecEnv | str | None = None,

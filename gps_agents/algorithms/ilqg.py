@@ -9,31 +9,20 @@ not env steps. ``predict`` returns ū_t + K_t (x − x̄_t) for the condition th
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch as th
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+from stable_baselines3.common.vec_env import VecEnv
 
 from gps_agents.algorithms.base import TrajectoryAlgorithm
 from gps_agents.known_model.ilqr import ILQROptions, ilqr
 from gps_agents.known_model.model import AnalyticModel, KnownModel, missing_model_attributes
 from gps_agents.linear_gaussian import LinearGaussianController
 from gps_agents.sampling import ControllerFn, TrajectorySamples
-
-
-def private_model_env(venv: VecEnv) -> Any:
-    """A fresh, unwrapped copy of the VecEnv's first env, owned by the planner."""
-    spec = venv.get_attr("spec", [0])[0]
-    if spec is not None and spec.id in gym.registry:
-        kwargs = {k: v for k, v in spec.kwargs.items() if k != "render_mode"}
-        return gym.make(spec.id, **kwargs).unwrapped
-    if isinstance(venv, DummyVecEnv):
-        return copy.deepcopy(venv.envs[0].unwrapped)
-    raise ValueError("ILQG needs its own copy of the env as a model: register the env (gym.make) or use a DummyVecEnv.")
+from gps_agents.task import private_env_copy
 
 
 def make_known_model(env: Any) -> KnownModel:
@@ -141,7 +130,7 @@ class ILQG(TrajectoryAlgorithm):
         if self._model is None:
             if self.env is None:
                 raise ValueError("ILQG needs an env to plan on; pass env= to load() or call set_env().")
-            env = self._model_env if self._model_env is not None else private_model_env(self.env)
+            env = self._model_env if self._model_env is not None else private_env_copy(self.env)
             self._model = make_known_model(env)
         return self._model
 

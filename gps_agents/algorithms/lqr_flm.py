@@ -1,0 +1,288 @@
+"""``LQRFLM``: LQR with fitted linear models (Levine & Abbeel 2014), the original's ``AlgorithmTrajOpt``.
+
+One iteration, per condition (reference/gps_codebase.md §2.1–2.7):
+
+1. run N episodes with the TVLG controller and (smoothed) exploration noise;
+2. expand the env's cost to a quadratic around the samples (:mod:`gps_agents.cost`);
+3. refit the condition's GMM prior on its sliding window and fit TVLG dynamics with the NIW MAP
+   (:mod:`gps_agents.dynamics`);
+4. adapt the step size from the predicted and the actual improvement of the last step (Laplace
+   estimates under the old and the new dynamics);
+5. take the KL-constrained LQR step with ε = kl_step · step_mult · T (:mod:`gps_agents.local.kl_step`),
+   warm-starting η from the last iteration.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.vec_env import VecEnv
+
+from gps_agents.algorithms.base import TrajectoryAlgorithm
+from gps_agents.cost import QuadraticCost, quadratic_expansion
+from gps_agents.dynamics import GMMPrior, LinearGaussianDynamics, fit_dynamics
+from gps_agents.linear_gaussian import LinearGaussianController, controller_arrays, controller_from_arrays
+from gps_agents.local.init import init_lqr, init_pd
+from gps_agents.local.kl_step import kl_constrained_step
+from gps_agents.lqr import expected_cost, forward_pass
+from gps_agents.noise import exploration_noise
+from gps_agents.sampling import ControllerFn, TrajectorySamples
+from gps_agents.task import private_env_copy
+
+INITS = ("lqr", "pd", "zero")
+
+
+def laplace_cost(controller: LinearGaussianController, dynamics: LinearGaussianDynamics, cost: QuadraticCost) -> float:
+    """Expected total cost of a controller under linear-Gaussian dynamics and a quadratic cost model."""
+    marginals = forward_pass(controller, dynamics.F, dynamics.f, dynamics.D, dynamics.x0_mean, dynamics.x0_cov)
+    return float(expected_cost(marginals, cost.Cm, cost.cv, cost.cc).sum())
+
+
+def new_step_multiplier(predicted: float, actual: float, step_mult: float, min_mult: float, max_mult: float,
+                        min_step_mult: float, max_step_mult: float) -> float:
+    """The original's step rule: fit I(KL) = (pred/KL)·KL + ((act − pred)/KL²)·KL² and move to its optimum.
+
+    new_mult = pred / (2 max(1e-4, pred − act)), clipped to [min_mult, max_mult] (the original hard-coded
+    [0.1, 5] and ignored its own settings), then step_mult ← clip(new_mult · step_mult, min/max_step_mult).
+    """
+    new_mult = predicted / (2.0 * max(1e-4, predicted - actual))
+    new_mult = min(max(new_mult, min_mult), max_mult)
+    return float(min(max(new_mult * step_mult, min_step_mult), max_step_mult))
+
+
+class LQRFLM(TrajectoryAlgorithm):
+    """LQR-FLM: local TVLG controllers improved through dynamics fitted from samples.
+
+    :param policy: ``"TVLGPolicy"``.
+    :param env: a ``gps/*`` env (its ``cost(X, U)`` gives the cost derivatives).
+    :param num_samples: episodes per condition per iteration (N).
+    :param kl_step: base KL step per time step; ε = kl_step · step_mult · T.
+    :param min_step_mult: lower bound of the step multiplier.
+    :param max_step_mult: upper bound of the step multiplier.
+    :param min_mult: lower bound of one step-rule update of the multiplier.
+    :param max_mult: upper bound of one step-rule update.
+    :param init: initial controller: ``"lqr"`` (hold x_0), ``"pd"`` or ``"zero"`` (open-loop noise).
+    :param init_var: initial action variance.
+    :param init_stiffness: position stiffness of ``"lqr"`` (the PD gain of ``"pd"``).
+    :param init_stiffness_vel: velocity stiffness relative to the position stiffness.
+    :param init_final_weight: terminal multiplier of ``"lqr"``'s holding cost.
+    :param init_gains: per-joint actuator gains of ``"lqr"`` (u acts as g·u); default ones.
+    :param smooth_noise: Gaussian-smooth the exploration noise in time.
+    :param smooth_noise_var: width of the smoothing filter (steps).
+    :param dynamics_prior: ``"gmm"`` or ``None`` (plain regression; needs N > dX + dU to be well posed).
+    :param prior_max_clusters: GMM components at most.
+    :param prior_min_samples_per_cluster: tuples per component.
+    :param prior_max_samples: trajectories in the prior's window.
+    :param prior_strength: pseudo-observations of the prior.
+    :param dynamics_regularization: diagonal added before conditioning the joint Gaussian.
+    :param initial_eta: starting η of the dual search.
+    :param conditions: condition labels to train on (default: all training conditions).
+    :param seed: seed of the agent's random numbers.
+    :param verbose: 0 silent, 1 training info.
+    :param tensorboard_log: TensorBoard log directory.
+    :param policy_kwargs: extra policy arguments.
+    :param device: torch device.
+    :param _init_setup_model: build the agent now.
+    """
+
+    def __init__(
+        self,
+        policy: str | type = "TVLGPolicy",
+        env: gym.Env | VecEnv | str | None = None,
+        num_samples: int = 5,
+        kl_step: float = 0.2,
+        min_step_mult: float = 0.01,
+        max_step_mult: float = 10.0,
+        min_mult: float = 0.1,
+        max_mult: float = 5.0,
+        init: str = "lqr",
+        init_var: float = 1.0,
+        init_stiffness: float = 1.0,
+        init_stiffness_vel: float = 0.5,
+        init_final_weight: float = 1.0,
+        init_gains: list[float] | None = None,
+        smooth_noise: bool = True,
+        smooth_noise_var: float = 2.0,
+        dynamics_prior: str | None = "gmm",
+        prior_max_clusters: int = 20,
+        prior_min_samples_per_cluster: int = 40,
+        prior_max_samples: int = 20,
+        prior_strength: float = 1.0,
+        dynamics_regularization: float = 1e-6,
+        initial_eta: float = 1.0,
+        conditions: list[Any] | None = None,
+        seed: int | None = None,
+        verbose: int = 0,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        device: th.device | str = "cpu",
+        _init_setup_model: bool = True,
+    ) -> None:
+        if init not in INITS:
+            raise ValueError(f"Unknown init {init!r}; choose one of {INITS}.")
+        if dynamics_prior not in ("gmm", None):
+            raise ValueError(f"dynamics_prior must be 'gmm' or None, got {dynamics_prior!r}.")
+        if kl_step <= 0:
+            raise ValueError(f"kl_step must be positive, got {kl_step}.")
+        self.hyper = {
+            "kl_step": float(kl_step), "min_step_mult": float(min_step_mult), "max_step_mult": float(max_step_mult),
+            "min_mult": float(min_mult), "max_mult": float(max_mult), "init": init, "init_var": float(init_var),
+            "init_stiffness": float(init_stiffness), "init_stiffness_vel": float(init_stiffness_vel),
+            "init_final_weight": float(init_final_weight), "init_gains": None if init_gains is None else list(init_gains),
+            "smooth_noise": bool(smooth_noise), "smooth_noise_var": float(smooth_noise_var),
+            "dynamics_prior": dynamics_prior, "prior_max_clusters": int(prior_max_clusters),
+            "prior_min_samples_per_cluster": int(prior_min_samples_per_cluster),
+            "prior_max_samples": int(prior_max_samples), "prior_strength": float(prior_strength),
+            "dynamics_regularization": float(dynamics_regularization), "initial_eta": float(initial_eta),
+        }
+        self._cost_env = None
+        super().__init__(policy, env, num_samples, conditions, None, seed, verbose, tensorboard_log, policy_kwargs,
+                         device, _init_setup_model)
+
+    def _init_kwargs(self) -> dict[str, Any]:
+        base = {k: v for k, v in super()._init_kwargs().items() if k != "horizon"}
+        return {**base, **self.hyper}
+
+    # ------------------------------------------------------------------ setup
+    def _setup_agent(self) -> None:
+        h, task = self.hyper, self.task
+        M, T, dU = task.num_conditions, task.horizon, task.action_dim
+        if h["init"] == "lqr":
+            dt = float(self.env.get_attr("dt", [0])[0]) if self.env is not None else 0.05
+            self.controllers = init_lqr(task.x0, T, dU, dt, h["init_var"], h["init_stiffness"], h["init_stiffness_vel"],
+                                        h["init_final_weight"], h["init_gains"])
+        elif h["init"] == "pd":
+            self.controllers = init_pd(task.x0, T, dU, h["init_var"], h["init_stiffness"], h["init_stiffness_vel"])
+        else:
+            self.controllers = LinearGaussianController.constant(T, task.state_dim, dU, 0.0, h["init_var"], (M,))
+        self.prev_controllers: LinearGaussianController | None = None
+        self.prev_fit: tuple[list[LinearGaussianDynamics], QuadraticCost] | None = None
+        self.eta = np.full(M, h["initial_eta"])
+        self.step_mult = np.ones(M)
+        self.priors = [self._new_prior(m) for m in range(M)] if h["dynamics_prior"] == "gmm" else None
+        self.policy.set_controllers(self.controllers, task.x0)
+
+    def _new_prior(self, m: int) -> GMMPrior:
+        h = self.hyper
+        seed = None if self.seed is None else self.seed * 1000 + m
+        return GMMPrior(h["prior_max_clusters"], h["prior_min_samples_per_cluster"], h["prior_max_samples"],
+                        h["prior_strength"], seed)
+
+    @property
+    def cost_env(self):
+        """The agent's private env copy that evaluates cost derivatives under each condition."""
+        if self._cost_env is None:
+            if self.env is None:
+                raise ValueError("LQRFLM needs an env to learn; pass env= to load() or call set_env().")
+            self._cost_env = private_env_copy(self.env)
+            if not callable(getattr(self._cost_env, "cost", None)):
+                raise TypeError(f"LQRFLM needs the env's cost(X, U) with derivatives; {type(self._cost_env).__name__} "
+                                "has none (give the env a cost, or use a model-free agent).")
+        return self._cost_env
+
+    # ------------------------------------------------------------------ sampling
+    def _exploration(self) -> tuple[ControllerFn, np.ndarray]:
+        h, task = self.hyper, self.task
+        noise = exploration_noise(self.rng, (task.num_conditions, self.num_samples, task.horizon, task.action_dim),
+                                  h["smooth_noise"], h["smooth_noise_var"])
+        ctrl = self.controllers
+
+        def act(cond: np.ndarray, t: int, x: np.ndarray, obs: np.ndarray, eps: np.ndarray) -> np.ndarray:
+            return (np.einsum("nij,nj->ni", ctrl.K[cond, t], x) + ctrl.k[cond, t]
+                    + np.einsum("nij,nj->ni", ctrl.chol[cond, t], eps))
+
+        return act, noise
+
+    # ------------------------------------------------------------------ update
+    def _update(self, samples: TrajectorySamples) -> dict[str, float]:
+        h, task = self.hyper, self.task
+        started = time.perf_counter()
+        costs = []
+        for m, condition in enumerate(task.conditions):
+            self.cost_env.initial_state(condition)
+            costs.append(quadratic_expansion(self.cost_env.cost(samples.X[m], samples.U[m]), samples.X[m],
+                                             samples.U[m]))
+        cost = QuadraticCost(*(np.stack(parts) for parts in zip(*costs, strict=True)))
+        expanded = time.perf_counter()
+        dynamics = [self._fit(m, samples) for m in range(task.num_conditions)]
+        fitted = time.perf_counter()
+        values: dict[str, float] = {}
+        if self.prev_fit is not None:
+            values.update(self._adjust_step(dynamics, cost))
+        epsilon = h["kl_step"] * self.step_mult * task.horizon
+        step = kl_constrained_step(self.controllers, dynamics, cost.Cm, cost.cv, epsilon, self.eta,
+                                   iteration=self.iteration)
+        dual = time.perf_counter()
+        self.prev_controllers, self.prev_fit = self.controllers, (dynamics, cost)
+        self.controllers, self.eta = step.controller, step.eta
+        self.policy.set_controllers(self.controllers, task.x0)
+        values.update({
+            "train/kl": float(np.mean(step.kl)), "train/kl_target": float(np.mean(epsilon)),
+            "train/eta": float(np.mean(step.eta)), "train/step_mult": float(np.mean(self.step_mult)),
+            "train/eta_passes": float(np.mean(step.passes)), "train/eta_converged": float(np.mean(step.converged)),
+            "time/cost_s": expanded - started, "time/fit_s": fitted - expanded, "time/dual_s": dual - fitted,
+        })
+        return values
+
+    # ------------------------------------------------------------------ persistence
+    def _state_arrays(self) -> dict[str, np.ndarray]:
+        return {**controller_arrays(self.controllers, "ctrl/"), "eta": self.eta, "step_mult": self.step_mult}
+
+    def _load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        self.controllers = controller_from_arrays(arrays, "ctrl/")
+        self.eta, self.step_mult = np.array(arrays["eta"]), np.array(arrays["step_mult"])
+        self.policy.set_controllers(self.controllers, self.task.x0)
+
+    def _resume_arrays(self) -> dict[str, np.ndarray]:
+        arrays: dict[str, np.ndarray] = {}
+        if self.prev_controllers is not None:
+            arrays.update(controller_arrays(self.prev_controllers, "prev/"))
+            dynamics, cost = self.prev_fit
+            for name in ("F", "f", "D", "x0_mean", "x0_cov"):
+                arrays[f"prev/dyn_{name}"] = np.stack([getattr(d, name) for d in dynamics])
+            arrays.update({"prev/cc": cost.cc, "prev/cv": cost.cv, "prev/Cm": cost.Cm})
+        for m, prior in enumerate(self.priors or []):
+            arrays.update({f"prior{m}/{name}": a for name, a in prior.state_arrays().items()})
+        return arrays
+
+    def _load_resume_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        if "prev/K" in arrays:
+            self.prev_controllers = controller_from_arrays(arrays, "prev/")
+            dyn = [LinearGaussianDynamics(*(arrays[f"prev/dyn_{name}"][m] for name in ("F", "f", "D", "x0_mean", "x0_cov")))
+                   for m in range(self.task.num_conditions)]
+            self.prev_fit = (dyn, QuadraticCost(arrays["prev/cc"], arrays["prev/cv"], arrays["prev/Cm"]))
+        for m, prior in enumerate(self.priors or []):
+            prefix = f"prior{m}/"
+            prior.load_state_arrays({k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)})
+
+    # ------------------------------------------------------------------ fits
+    def _fit(self, m: int, samples: TrajectorySamples) -> LinearGaussianDynamics:
+        X, U = samples.X[m], samples.U[m]
+        reg = self.hyper["dynamics_regularization"]
+        if self.priors is None:
+            return fit_dynamics(X, U, None, reg)
+        prior = self.priors[m]
+        prior.update(X, U)
+        return fit_dynamics(X, U, prior.eval(X, U), reg, x0_prior=prior.initial_state())
+
+    def _adjust_step(self, dynamics: list[LinearGaussianDynamics], cost: QuadraticCost) -> dict[str, float]:
+        """Model-based step rule (reference §2.7) from Laplace estimates of the last step."""
+        h = self.hyper
+        prev_dynamics, prev_cost = self.prev_fit
+        predicted, actual = [], []
+        for m in range(self.task.num_conditions):
+            prev_c = QuadraticCost(prev_cost.cc[m], prev_cost.cv[m], prev_cost.Cm[m])
+            cur_c = QuadraticCost(cost.cc[m], cost.cv[m], cost.Cm[m])
+            j_prev = laplace_cost(self.prev_controllers[m], prev_dynamics[m], prev_c)
+            j_pred = laplace_cost(self.controllers[m], prev_dynamics[m], prev_c)
+            j_act = laplace_cost(self.controllers[m], dynamics[m], cur_c)
+            predicted.append(j_prev - j_pred)
+            actual.append(j_prev - j_act)
+            self.step_mult[m] = new_step_multiplier(j_prev - j_pred, j_prev - j_act, self.step_mult[m], h["min_mult"],
+                                                    h["max_mult"], h["min_step_mult"], h["max_step_mult"])
+        return {"train/predicted_improvement": float(np.mean(predicted)),
+                "train/actual_improvement": float(np.mean(actual))}

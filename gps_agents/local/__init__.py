@@ -1,0 +1,1 @@
+"""Local-controller updates: the KL-constrained LQR step (LQR-FLM), initial controllers."""

@@ -1,0 +1,119 @@
+"""The KL-constrained LQR step of LQR-FLM (Levine & Abbeel 2014; reference/gps_codebase.md §2.6).
+
+    min_p E_p[Σ_t l_t]  s.t.  KL(p(τ) ‖ p̄(τ)) ≤ ε,
+
+solved through its dual: for a given η the LQR solution of the surrogate (l − η log p̄)/η is the
+max-entropy controller N(K x + k, Q̃_uu⁻¹) (:func:`gps_agents.lqr.anchor_surrogate`); η is found by
+geometric bisection (warm-started, at most ×10 per step) until |KL − ε| < 0.1 ε. A Q̃_uu that is not
+positive definite is fixed by raising η (which pulls Q̃_uu towards the anchor's precision), with the
+increment doubling each time, as in the original. All conditions are solved together: one batched
+backward pass and one batched forward pass per bisection step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gps_agents.dynamics import LinearGaussianDynamics
+from gps_agents.linear_gaussian import LinearGaussianController
+from gps_agents.lqr import anchor_surrogate, backward_pass, controller_from_backward, forward_pass, trajectory_kl
+
+
+class PDSearchError(RuntimeError):
+    """No positive-definite solution was found even for a very large η."""
+
+
+@dataclass
+class KLStepResult:
+    """Outcome of :func:`kl_constrained_step`, one entry per condition."""
+
+    controller: LinearGaussianController  #: the new controllers ``(M, T, ...)``
+    eta: np.ndarray  #: the dual variables found ``(M,)``
+    kl: np.ndarray  #: KL(p_new ‖ p_prev) achieved ``(M,)``
+    passes: np.ndarray  #: backward/forward passes used ``(M,)``
+    converged: np.ndarray  #: whether |KL − ε| < tol·ε (or the constraint was inactive) ``(M,)``
+
+
+def stack_dynamics(dynamics: list[LinearGaussianDynamics]) -> tuple[np.ndarray, ...]:
+    """F, f, D, x0_mean, x0_cov of several conditions stacked on a leading axis."""
+    return tuple(np.stack([getattr(d, name) for d in dynamics]) for name in ("F", "f", "D", "x0_mean", "x0_cov"))
+
+
+def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGaussianDynamics], C: np.ndarray,
+                        c: np.ndarray, epsilon: np.ndarray, eta0: np.ndarray, min_eta: float = 1e-8,
+                        max_eta: float = 1e16, max_iter: int = 50, del0: float = 1e-4, tol: float = 0.1,
+                        iteration: int | None = None) -> KLStepResult:
+    """One LQR-FLM update of M controllers.
+
+    :param prev: anchors p̄ (the previous controllers) ``(M, T, ...)``.
+    :param dynamics: fitted dynamics per condition.
+    :param C: cost Hessians ``(M, T, n, n)`` (absolute coordinates).
+    :param c: cost gradients ``(M, T, n)``.
+    :param epsilon: KL bounds ``(M,)``.
+    :param eta0: warm starts of η ``(M,)``.
+    :param min_eta: lower end of the η bracket.
+    :param max_eta: upper end of the η bracket.
+    :param max_iter: bisection steps.
+    :param del0: first increment of η when Q̃_uu is not positive definite.
+    :param tol: relative KL tolerance.
+    :param iteration: the algorithm's iteration, for error messages.
+    :raises PDSearchError: naming the condition (and iteration) if no PD solution exists for any η.
+    """
+    F, f, D, x0_mean, x0_cov = stack_dynamics(dynamics)
+    M = len(eta0)
+    eta = np.clip(np.asarray(eta0, dtype=np.float64).copy(), min_eta, max_eta)
+    lo, hi = np.full(M, min_eta), np.full(M, max_eta)
+    epsilon = np.asarray(epsilon, dtype=np.float64)
+    done = np.zeros(M, dtype=bool)
+    passes = np.zeros(M, dtype=np.int64)
+    kl = np.full(M, np.inf)
+    best = prev.copy()
+    for _ in range(max_iter):
+        active = np.flatnonzero(~done)
+        if active.size == 0:
+            break
+        new, eta[active], extra = _pd_backward(prev[active], F[active], f[active], C[active], c[active], eta[active],
+                                               max_eta, del0, active, iteration)
+        passes[active] += 1 + extra
+        marginals = forward_pass(new, F[active], f[active], D[active], x0_mean[active], x0_cov[active])
+        kl_a = trajectory_kl(new, prev[active], marginals).sum(-1)
+        for name in ("K", "k", "cov", "chol", "precision"):
+            getattr(best, name)[active] = getattr(new, name)
+        kl[active] = kl_a
+        con = kl_a - epsilon[active]
+        ok = np.abs(con) < tol * epsilon[active]
+        inactive = (con < 0) & (eta[active] <= min_eta * (1 + 1e-12))  # the unconstrained optimum fits in ε
+        done[active[ok | inactive]] = True
+        step_down = active[(con < 0) & ~ok & ~inactive]  # η too large: the step is too timid
+        hi[step_down] = eta[step_down]
+        eta[step_down] = np.maximum(np.sqrt(lo[step_down] * hi[step_down]), 0.1 * hi[step_down])
+        step_up = active[(con > 0) & ~ok]  # η too small: the step is too far
+        lo[step_up] = eta[step_up]
+        eta[step_up] = np.minimum(np.sqrt(lo[step_up] * hi[step_up]), 10.0 * lo[step_up])
+    return KLStepResult(best, eta, kl, passes, done)
+
+
+def _pd_backward(prev, F, f, C, c, eta, max_eta, del0, conditions, iteration):
+    """Backward pass at η, raising η where Q̃_uu is not PD. Returns the controllers, the η used, extra passes."""
+    eta = eta.copy()
+    delta = np.full(len(eta), del0)
+    extra = np.zeros(len(eta), dtype=np.int64)
+    while True:
+        Ct, ct = anchor_surrogate(C, c, prev, eta)
+        result = backward_pass(F, f, Ct, ct)
+        failed = result.failed_step >= 0
+        if not failed.any():
+            return controller_from_backward(result), eta, extra
+        eta[failed] += delta[failed]
+        delta[failed] *= 2.0
+        extra[failed] += 1
+        if np.any(eta[failed] >= max_eta):
+            m = int(conditions[np.flatnonzero(failed & (eta >= max_eta))[0]])
+            where = f" at iteration {iteration}" if iteration is not None else ""
+            raise PDSearchError(
+                f"Condition {m}{where}: no positive-definite LQR solution even for η = {max_eta:g} (failing step "
+                f"{int(result.failed_step[np.flatnonzero(failed)[0]])}). The cost or the fitted dynamics are not usable "
+                "there: check for NaN/Inf in the samples or a non-convex cost term."
+            )
