@@ -102,6 +102,9 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: NIWPrior | None = None, re
     dU = U.shape[2]
     if prior is None and N < 2:
         raise ValueError(f"Plain regression needs at least 2 samples per condition, got {N}; use a prior.")
+    if prior is not None and N < 2:
+        warnings.warn(f"Only {N} sample for this condition: its dynamics fall back on the prior.", FitWarning,
+                      stacklevel=2)
     if prior is None and N <= dX + dU:
         warnings.warn(f"{N} samples cannot pin down {dX + dU}-dimensional regressions without a prior; the fit "
                       "leans on the regularisation only.", FitWarning, stacklevel=2)

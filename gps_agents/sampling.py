@@ -10,6 +10,8 @@ standard-normal noise behind each action is kept so updates can replay it (PI2, 
 
 from __future__ import annotations
 
+import warnings
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -17,6 +19,10 @@ import numpy as np
 
 #: ``(conditions (n,), t, states (n, dX), observations (n, dO), noise (n, dU)) -> actions (n, dU)``
 ControllerFn = Callable[[np.ndarray, int, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+class SampleWarning(UserWarning):
+    """A sample was dropped and drawn again."""
 
 
 class EpisodeError(RuntimeError):
@@ -48,41 +54,87 @@ class TrajectorySamples:
         return self.cost.sum(-1)
 
 
-def collect_samples(algo, controller: ControllerFn, noise: np.ndarray, callback) -> TrajectorySamples | None:
+def collect_samples(algo, controller: ControllerFn, noise: np.ndarray, callback,
+                    redraw: Callable[[int], np.ndarray] | None = None, max_attempts: int = 5) -> TrajectorySamples | None:
     """Run ``noise.shape[1]`` episodes from each of the agent's conditions.
+
+    An episode whose simulation went unstable (a non-finite state, action or cost, or ``info["unstable"]``
+    from the env, e.g. MuJoCo warnings) is dropped, logged (``rollout/dropped_samples``) and re-drawn with
+    fresh noise from ``redraw``, up to ``max_attempts`` times per sample.
 
     :param algo: the :class:`~gps_agents.algorithms.base.TrajectoryAlgorithm` (its env, task, counters).
     :param controller: the action function (see :data:`ControllerFn`).
-    :param noise: standard-normal noise ``(M, N, T, dU)``, one sequence per episode.
+    :param noise: standard-normal noise ``(M, N, T, dU)``, one sequence per episode (re-drawn ones replaced).
     :param callback: the SB3 callback; ``on_step()`` runs once per env step and may stop training.
+    :param redraw: fresh noise ``(T, dU)`` for condition m; default standard normal from the agent's RNG.
+    :param max_attempts: how often one sample may be drawn before sampling gives up.
     :return: the samples, or ``None`` if the callback asked to stop.
+    :raises EpisodeError: when an env ends an episode early or a sample stays unstable.
     """
     venv, task = algo.env, algo.task
     M, N, T, dU = noise.shape
     n_envs = venv.num_envs
-    jobs = [(m, i) for m in range(M) for i in range(N)]
+    jobs = deque((m, i) for m in range(M) for i in range(N))
     if len(jobs) % n_envs:
         raise ValueError(
             f"{M} conditions × {N} samples = {len(jobs)} episodes cannot be split evenly over {n_envs} envs; "
             "choose num_samples (or the number of envs) so that n_envs divides their product."
         )
+    if redraw is None:
+        def redraw(_m: int) -> np.ndarray:
+            return algo.rng.standard_normal((T, dU))
     dX, dO = task.state_dim, venv.observation_space.shape[0]
     X, U = np.zeros((M, N, T, dX)), np.zeros((M, N, T, dU))
     obs_all, cost = np.zeros((M, N, T, dO)), np.zeros((M, N, T))
     final_state, success = np.zeros((M, N, dX)), np.full((M, N), np.nan)
+    attempts = np.ones((M, N), dtype=np.int64)
+    while jobs:
+        batch = [jobs.popleft() for _ in range(min(n_envs, len(jobs)))]
+        keep = len(batch)
+        batch += [batch[j % keep] for j in range(n_envs - keep)]  # spare sub-envs repeat a job; the copy is dropped
+        episode = _run_episodes(algo, controller, noise, np.array(batch), callback)
+        if episode is None:
+            return None
+        ep_X, ep_U, ep_obs, ep_cost, ep_final, ep_success, unstable = episode
+        for j, (m, i) in enumerate(batch[:keep]):
+            valid = not unstable[j] and all(np.all(np.isfinite(a[j])) for a in (ep_X, ep_U, ep_cost, ep_final))
+            if valid:
+                X[m, i], U[m, i], obs_all[m, i], cost[m, i] = ep_X[j], ep_U[j], ep_obs[j], ep_cost[j]
+                final_state[m, i], success[m, i] = ep_final[j], ep_success[j]
+                continue
+            algo.dropped_samples += 1
+            if attempts[m, i] >= max_attempts:
+                raise EpisodeError(f"Condition {task.conditions[m]}: a sample went unstable {max_attempts} times in a "
+                                   "row (non-finite state or cost, or a simulator warning); lower the exploration noise "
+                                   "or check the env.")
+            warnings.warn(f"Dropped an unstable sample of condition {task.conditions[m]}; drawing it again.",
+                          SampleWarning, stacklevel=2)
+            attempts[m, i] += 1
+            noise[m, i] = redraw(m)
+            jobs.append((m, i))
+    return TrajectorySamples(X, U, obs_all, cost, noise, final_state, success)
+
+
+def _run_episodes(algo, controller: ControllerFn, noise: np.ndarray, batch: np.ndarray, callback):
+    """One lock-step round of whole episodes, sub-env j running job ``batch[j] = (m, i)``."""
+    venv, task = algo.env, algo.task
+    T, dU = noise.shape[2:]
+    cond, sample = batch[:, 0], batch[:, 1]
+    n = len(batch)
+    X, U = np.zeros((n, T, task.state_dim)), np.zeros((n, T, dU))
+    obs_all, cost = np.zeros((n, T, venv.observation_space.shape[0])), np.zeros((n, T))
+    success, unstable = np.full(n, np.nan), np.zeros(n, dtype=bool)
     low, high = venv.action_space.low.astype(np.float64), venv.action_space.high.astype(np.float64)
-    for start in range(0, len(jobs), n_envs):
-        batch = jobs[start:start + n_envs]
-        cond = np.array([m for m, _ in batch])
-        sample = np.array([i for _, i in batch])
-        obs, x = task.reset(venv, cond)
+    obs, x = task.reset(venv, cond)
+    with np.errstate(invalid="ignore", over="ignore"):
         for t in range(T):
             u = np.clip(controller(cond, t, x, obs, noise[cond, sample, t]), low, high)
-            X[cond, sample, t], U[cond, sample, t], obs_all[cond, sample, t] = x, u, obs
+            X[:, t], U[:, t], obs_all[:, t] = x, u, obs
             obs, rewards, dones, infos = venv.step(u.astype(venv.action_space.dtype))
-            algo.num_timesteps += n_envs
+            algo.num_timesteps += n
             algo._update_info_buffer(infos, dones)
-            cost[cond, sample, t] = -rewards
+            cost[:, t] = -rewards
+            unstable |= np.array([bool(info.get("unstable", False)) for info in infos])
             if dones.any() and t < T - 1:
                 raise EpisodeError(
                     f"An episode ended after {t + 1} steps, but trajectory agents need whole episodes of "
@@ -93,8 +145,7 @@ def collect_samples(algo, controller: ControllerFn, noise: np.ndarray, callback)
             callback.update_locals(locals())
             if not callback.on_step():
                 return None
-        final_state[cond, sample] = x
-        for j, info in enumerate(infos):
-            if "is_success" in info:
-                success[cond[j], sample[j]] = float(info["is_success"])
-    return TrajectorySamples(X, U, obs_all, cost, noise, final_state, success)
+    for j, info in enumerate(infos):
+        if "is_success" in info:
+            success[j] = float(info["is_success"])
+    return X, U, obs_all, cost, x, success, unstable

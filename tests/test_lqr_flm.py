@@ -152,3 +152,43 @@ def test_lqr_flm_solves_the_double_integrator_from_few_samples():
     samples = agent.last_samples
     assert np.all(samples.success == 1.0)
     assert samples.total_cost().mean() < 1.1 * 0.8903  # the ILQG optimum of this task is 0.8903
+
+
+class GoesUnstable(gym.Wrapper):
+    """Produces a NaN state in the middle of chosen episodes (counting the episodes that take steps)."""
+
+    def __init__(self, env, bad_episodes):
+        super().__init__(env)
+        self.bad_episodes, self.episode = set(bad_episodes), -1
+
+    def step(self, action):
+        if self.env.unwrapped._t == 0:
+            self.episode += 1
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if self.episode in self.bad_episodes and self.env.unwrapped._t == 50:
+            info["state"] = np.full_like(info["state"], np.nan)
+            obs, reward = np.full_like(obs, np.nan), float("nan")
+        return obs, reward, terminated, truncated, info
+
+
+def test_an_unstable_sample_is_dropped_logged_and_drawn_again():
+    env = GoesUnstable(gym.make("gps/DoubleIntegrator-v0"), bad_episodes={3})  # condition 1, second sample
+    agent = LQRFLM(env=env, num_samples=2, seed=0)
+    with pytest.warns(UserWarning, match="Dropped an unstable sample"):
+        agent.learn(4 * 2 * 100)
+    assert agent.dropped_samples == 1
+    assert agent.num_timesteps == 4 * 2 * 100 + 100  # the re-drawn episode is a real one
+    assert np.all(np.isfinite(agent.last_samples.X)) and np.all(np.isfinite(agent.last_samples.cost))
+
+
+def test_a_single_sample_falls_back_on_the_prior_with_a_warning():
+    agent = LQRFLM(env=gym.make("gps/DoubleIntegrator-v0"), num_samples=1, seed=0)
+    with pytest.warns(FitWarning, match="fall back on the prior"):
+        agent.learn(2 * 4 * 100)
+    assert np.all(np.isfinite(agent.controllers.K))
+
+
+def test_plain_regression_with_one_sample_is_a_clear_error():
+    agent = LQRFLM(env=gym.make("gps/DoubleIntegrator-v0"), num_samples=1, dynamics_prior=None, seed=0)
+    with pytest.raises(ValueError, match="at least 2 samples"):
+        agent.learn(4 * 100)

@@ -97,6 +97,7 @@ class TrajectoryAlgorithm(BaseAlgorithm):
         self._horizon_arg = horizon
         self.iteration = 0
         self.model_steps = 0
+        self.dropped_samples = 0
         self.task: TaskInfo | None = None
         self._last_samples: TrajectorySamples | None = None
         self._checkpoint: tuple[Any, int] | None = None
@@ -139,6 +140,10 @@ class TrajectoryAlgorithm(BaseAlgorithm):
     def _update(self, samples: TrajectorySamples) -> dict[str, float]:
         """One update from the iteration's samples; returns values to log."""
         raise NotImplementedError
+
+    def _redraw_noise(self, m: int) -> np.ndarray:
+        """Fresh exploration noise ``(T, dU)`` for a sample of condition m that had to be drawn again."""
+        return self.rng.standard_normal((self.task.horizon, self.task.action_dim))
 
     def _state_arrays(self) -> dict[str, np.ndarray]:
         """Arrays besides the policy's that ``save`` keeps (e.g. nominal trajectories)."""
@@ -189,7 +194,7 @@ class TrajectoryAlgorithm(BaseAlgorithm):
         started = time.perf_counter()
         controller, noise = self._exploration()
         callback.on_rollout_start()
-        samples = collect_samples(self, controller, noise, callback)
+        samples = collect_samples(self, controller, noise, callback, redraw=self._redraw_noise)
         if samples is None:
             return False
         callback.on_rollout_end()
@@ -214,6 +219,7 @@ class TrajectoryAlgorithm(BaseAlgorithm):
             self.logger.record("rollout/ep_len_mean", safe_mean([ep["l"] for ep in self.ep_info_buffer]))
         self.logger.record("time/iterations", self.iteration, exclude="tensorboard")
         self.logger.record("time/model_steps", self.model_steps)
+        self.logger.record("rollout/dropped_samples", self.dropped_samples)
         self.logger.record("time/sample_s", sample_s)
         self.logger.record("time/update_s", update_s)
 

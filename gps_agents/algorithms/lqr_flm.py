@@ -197,6 +197,10 @@ class LQRFLM(TrajectoryAlgorithm):
 
         return act, noise
 
+    def _redraw_noise(self, m: int) -> np.ndarray:
+        h, task = self.hyper, self.task
+        return exploration_noise(self.rng, (task.horizon, task.action_dim), h["smooth_noise"], h["smooth_noise_var"])
+
     # ------------------------------------------------------------------ update
     def _update(self, samples: TrajectorySamples) -> dict[str, float]:
         h, task = self.hyper, self.task
