@@ -27,8 +27,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.mixture import GaussianMixture
 
 from gps_agents.linear_gaussian import symmetrize
 
@@ -120,6 +118,14 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: NIWPrior | None = None, re
     return LinearGaussianDynamics(F, f, D, x0_mean[0], x0_cov)
 
 
+def _gaussian_mixture(n_components: int, random_state: int | None):
+    """scikit-learn's full-covariance EM, warm-started across updates (imported lazily: it is slow to import)."""
+    from sklearn.mixture import GaussianMixture
+
+    return GaussianMixture(n_components=n_components, covariance_type="full", reg_covar=1e-6, max_iter=100,
+                           warm_start=True, random_state=random_state)
+
+
 class GMMPrior:
     """Sliding-window GMM over (x_t, u_t, x_{t+1}) tuples of one condition, as a per-step NIW prior.
 
@@ -139,7 +145,7 @@ class GMMPrior:
         self.seed = seed
         self.X: np.ndarray | None = None
         self.U: np.ndarray | None = None
-        self.gmm: GaussianMixture | None = None
+        self.gmm = None  # sklearn.mixture.GaussianMixture once fitted
         self.n_points = 0
         self.updates = 0
 
@@ -152,12 +158,12 @@ class GMMPrior:
         self.X = X if self.X is None else np.concatenate([self.X, X])
         self.U = U if self.U is None else np.concatenate([self.U, U])
         self.X, self.U = self.X[-self.max_samples:], self.U[-self.max_samples:]  # fixes the original's off-by-one
+        from sklearn.exceptions import ConvergenceWarning  # imported here: scikit-learn takes seconds to import
         points = self.tuples(self.X, self.U).reshape(-1, 2 * X.shape[2] + U.shape[2])
         K = int(max(2, min(self.max_clusters, len(points) // self.min_samples_per_cluster)))
         if self.gmm is None or self.gmm.n_components != K:
-            seed = None if self.seed is None else self.seed + self.updates
-            self.gmm = GaussianMixture(n_components=K, covariance_type="full", reg_covar=1e-6, max_iter=100,
-                                       warm_start=True, random_state=seed)
+            seed = None if self.seed is None else (self.seed + self.updates) % 2**32
+            self.gmm = _gaussian_mixture(n_components=K, random_state=seed)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             self.gmm.fit(points)
@@ -220,9 +226,8 @@ class GMMPrior:
         self.X, self.U = arrays["X"], arrays["U"]
         self.n_points, self.updates = (int(v) for v in arrays["counters"])
         K = len(arrays["weights"])
-        seed = None if self.seed is None else self.seed + self.updates
-        g = GaussianMixture(n_components=K, covariance_type="full", reg_covar=1e-6, max_iter=100, warm_start=True,
-                            random_state=seed)
+        seed = None if self.seed is None else (self.seed + self.updates) % 2**32
+        g = _gaussian_mixture(n_components=K, random_state=seed)
         g.weights_, g.means_, g.covariances_ = arrays["weights"], arrays["means"], arrays["covariances"]
         g.precisions_cholesky_ = arrays["precisions_cholesky"]
         g.precisions_ = np.einsum("kij,klj->kil", g.precisions_cholesky_, g.precisions_cholesky_)

@@ -89,9 +89,11 @@ def backward_pass(
     B = int(np.prod(batch))
 
     def flat(a, shape):
-        return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), (*batch, *shape))).reshape(
-            B, *shape
-        )
+        a = np.asarray(a, dtype=np.float64)
+        full = (*batch, *shape)
+        if a.shape != full:  # broadcasting is slow next to a small pass: only when needed
+            a = np.broadcast_to(a, full)
+        return np.ascontiguousarray(a).reshape(B, *shape)
 
     Fb, fb, Cb, cb = flat(F, (T, dX, n)), flat(f, (T, dX)), flat(C, (T, n, n)), flat(c, (T, n))
     use_box = u_lower is not None or u_upper is not None

@@ -140,7 +140,10 @@ class ILQG(TrajectoryAlgorithm):
         return LinearGaussianController.from_precision(self.gains, k, self.precision)
 
     def _sync_policy(self) -> None:
-        self.policy.set_controllers(self.controllers(), self.task.x0)
+        """The policy acts as ILQG executes: predict(deterministic=False) draws execution_noise · L_t ε."""
+        controllers = self.controllers()
+        controllers.chol = self.execution_noise * controllers.chol
+        self.policy.set_controllers(controllers, self.task.x0)
 
     # ------------------------------------------------------------------ sampling
     def _exploration(self) -> tuple[ControllerFn, np.ndarray]:

@@ -168,7 +168,7 @@ class LQRFLM(TrajectoryAlgorithm):
 
     def _new_prior(self, m: int) -> GMMPrior:
         h = self.hyper
-        seed = None if self.seed is None else self.seed * 1000 + m
+        seed = None if self.seed is None else (self.seed * 1000 + m) % 2**32  # sklearn takes 32-bit seeds
         return GMMPrior(h["prior_max_clusters"], h["prior_min_samples_per_cluster"], h["prior_max_samples"],
                         h["prior_strength"], seed)
 
