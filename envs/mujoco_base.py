@@ -119,6 +119,9 @@ class MujocoTrajectoryEnv(TrajectoryEnv):
     def _render_frame(self) -> np.ndarray:
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+        nv = self.model.nv  # draw the current state (reset(options={"state": x}) does not touch self.data)
+        self.data.qpos[:] = self._state[:nv]
+        self.data.qvel[:] = self._state[nv:2 * nv]
         mujoco.mj_forward(self.model, self.data)
         self._renderer.update_scene(self.data, camera=self.camera if self.camera is not None else -1)
         return self._renderer.render().copy()
