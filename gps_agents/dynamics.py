@@ -27,8 +27,9 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
-from gps_agents.linear_gaussian import symmetrize
+from gps_agents.linear_gaussian import spd_inverse, symmetrize
 
 
 class FitWarning(UserWarning):
@@ -118,12 +119,14 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: NIWPrior | None = None, re
     return LinearGaussianDynamics(F, f, D, x0_mean[0], x0_cov)
 
 
-def _gaussian_mixture(n_components: int, random_state: int | None):
+def _gaussian_mixture(n_components: int, random_state: int | None, max_iter: int, weights=None, means=None,
+                      precisions=None):
     """scikit-learn's full-covariance EM, warm-started across updates (imported lazily: it is slow to import)."""
     from sklearn.mixture import GaussianMixture
 
-    return GaussianMixture(n_components=n_components, covariance_type="full", reg_covar=1e-6, max_iter=100,
-                           warm_start=True, random_state=random_state)
+    return GaussianMixture(n_components=n_components, covariance_type="full", reg_covar=1e-6, max_iter=max_iter,
+                           warm_start=True, random_state=random_state, weights_init=weights, means_init=means,
+                           precisions_init=precisions)
 
 
 class GMMPrior:
@@ -134,10 +137,17 @@ class GMMPrior:
     :param max_samples: trajectories kept in the window.
     :param strength: pseudo-observations the prior counts as.
     :param seed: seed of the mixture's initialisation (used when the number of components changes).
+    :param em_iterations: EM iterations per update at most (fewer if EM converges). The mixture is
+        warm-started from the last update, also when the window's growth changes the number of components
+        (see :meth:`_regrown`), so iterations accumulate across updates as in incremental EM; the first
+        update starts from k-means.
     """
 
     def __init__(self, max_clusters: int = 20, min_samples_per_cluster: int = 40, max_samples: int = 20,
-                 strength: float = 1.0, seed: int | None = None) -> None:
+                 strength: float = 1.0, seed: int | None = None, em_iterations: int = 100) -> None:
+        if em_iterations < 1:
+            raise ValueError(f"em_iterations must be at least 1, got {em_iterations}.")
+        self.em_iterations = int(em_iterations)
         self.max_clusters = max_clusters
         self.min_samples_per_cluster = min_samples_per_cluster
         self.max_samples = max_samples
@@ -161,23 +171,44 @@ class GMMPrior:
         from sklearn.exceptions import ConvergenceWarning  # imported here: scikit-learn takes seconds to import
         points = self.tuples(self.X, self.U).reshape(-1, 2 * X.shape[2] + U.shape[2])
         K = int(max(2, min(self.max_clusters, len(points) // self.min_samples_per_cluster)))
-        if self.gmm is None or self.gmm.n_components != K:
-            seed = None if self.seed is None else (self.seed + self.updates) % 2**32
-            self.gmm = _gaussian_mixture(n_components=K, random_state=seed)
-        with warnings.catch_warnings():
+        seed = None if self.seed is None else (self.seed + self.updates) % 2**32
+        if self.gmm is None:
+            self.gmm = _gaussian_mixture(K, seed, self.em_iterations)
+        elif self.gmm.n_components != K:
+            self.gmm = self._regrown(K, points, seed)
+        # One thread (BLAS and OpenMP, which k-means uses): on these small problems extra threads only
+        # contend, seen 60x slower on a busy 2-core machine.
+        with warnings.catch_warnings(), threadpool_limits(limits=1):
             warnings.simplefilter("ignore", ConvergenceWarning)
             self.gmm.fit(points)
         self.n_points = len(points)
         self.updates += 1
 
+    def _regrown(self, K: int, points: np.ndarray, seed: int | None):
+        """A K-component mixture that starts from the current one instead of a fresh k-means: components
+        are kept (the heaviest ones when shrinking) and new ones start at random data points with the mixture's
+        average covariance, so the window's growth does not cost a full refit."""
+        g = self.gmm
+        rng = np.random.default_rng(seed)
+        order = np.argsort(g.weights_)[::-1][:K]
+        means, covariances, weights = g.means_[order], g.covariances_[order], g.weights_[order]
+        extra = K - len(order)
+        if extra > 0:
+            average = np.einsum("k,kij->ij", g.weights_, g.covariances_)
+            means = np.concatenate([means, points[rng.choice(len(points), extra, replace=False)]])
+            covariances = np.concatenate([covariances, np.repeat(average[None], extra, axis=0)])
+            weights = np.concatenate([weights * len(order) / K, np.full(extra, 1.0 / K)])
+        precisions = spd_inverse(covariances)  # sklearn checks that they are exactly symmetric
+        return _gaussian_mixture(K, seed, self.em_iterations, weights / weights.sum(), means, precisions)
+
     def _log_joint(self, points: np.ndarray) -> np.ndarray:
         """log π_k N(y | μ_k, Σ_k) for points ``(P, D)`` → ``(P, K)``."""
         g = self.gmm
         D = points.shape[1]
-        diff = points[:, None, :] - g.means_[None]
-        z = np.einsum("pki,kij->pkj", diff, g.precisions_cholesky_)
+        z = (points[None] - g.means_[:, None, :]) @ g.precisions_cholesky_  # (K, P, D), one matmul per component
         logdet = np.log(np.diagonal(g.precisions_cholesky_, axis1=1, axis2=2)).sum(-1)
-        return np.log(g.weights_) + logdet - 0.5 * (np.sum(z * z, axis=-1) + D * np.log(2 * np.pi))
+        maha = np.sum(z * z, axis=-1).T  # (P, K)
+        return np.log(g.weights_) + logdet - 0.5 * (maha + D * np.log(2 * np.pi))
 
     def _collapse(self, log_joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per-row mixture moments with weights w ∝ Σ_i exp(log_joint[i]): ``log_joint (R, P, K)``."""
@@ -227,7 +258,7 @@ class GMMPrior:
         self.n_points, self.updates = (int(v) for v in arrays["counters"])
         K = len(arrays["weights"])
         seed = None if self.seed is None else (self.seed + self.updates) % 2**32
-        g = _gaussian_mixture(n_components=K, random_state=seed)
+        g = _gaussian_mixture(K, seed, self.em_iterations)
         g.weights_, g.means_, g.covariances_ = arrays["weights"], arrays["means"], arrays["covariances"]
         g.precisions_cholesky_ = arrays["precisions_cholesky"]
         g.precisions_ = np.einsum("kij,klj->kil", g.precisions_cholesky_, g.precisions_cholesky_)

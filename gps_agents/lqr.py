@@ -111,7 +111,7 @@ def backward_pass(
     Vx = np.zeros((B, T, dX))
     dV = np.zeros((B, 2))
     status = np.empty(B, dtype=np.int64)
-    if B == 1:  # skip the thread pool for a single problem
+    if B == 1:
         status[0] = backward_loop(Fb[0], fb[0], Cb[0], cb[0], regb[0], H[0], use_hessian, noise_u, u_nom[0],
                                   lower[0], upper[0], use_box, K[0], k[0], Quu[0], Vxx[0], Vx[0], dV[0])
     else:
@@ -160,6 +160,13 @@ def anchor_surrogate(
     :param nu: max-entropy weight ν (0 for plain LQR-FLM).
     """
     M, v, _ = policy_log_quadratic(anchor)
+    return surrogate_from_quadratic(C, c, M, v, eta, nu)
+
+
+def surrogate_from_quadratic(C: np.ndarray, c: np.ndarray, M: np.ndarray, v: np.ndarray, eta: float | np.ndarray,
+                             nu: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`anchor_surrogate` from −log p̄ already written as ``(M, v)`` (:func:`policy_log_quadratic`),
+    for dual searches that try many η with one anchor."""
     eta = np.asarray(eta, dtype=np.float64)
     scale = 1.0 / (eta + nu)
     w = eta * scale
@@ -185,29 +192,29 @@ def forward_pass(
     :param x0_cov: initial-state covariances ``(..., dX, dX)``.
     """
     K, k, S = controller.K, controller.k, controller.cov
-    T, dU, dX = K.shape[-3:]
+    T, dX = K.shape[-3], K.shape[-1]
     batch = np.broadcast_shapes(K.shape[:-3], F.shape[:-3], np.shape(x0_mean)[:-1])
-    n = dX + dU
-    mean = np.zeros((*batch, T, n))
-    cov = np.zeros((*batch, T, n, n))
-    mu_x = np.broadcast_to(x0_mean, (*batch, dX)).astype(np.float64)
-    sig_x = np.broadcast_to(x0_cov, (*batch, dX, dX)).astype(np.float64)
-    for t in range(T):
-        Kt = K[..., t, :, :]
-        sig_xu = sig_x @ np.swapaxes(Kt, -1, -2)
-        mean[..., t, :dX] = mu_x
-        mean[..., t, dX:] = np.einsum("...ij,...j->...i", Kt, mu_x) + k[..., t, :]
-        cov[..., t, :dX, :dX] = sig_x
-        cov[..., t, :dX, dX:] = sig_xu
-        cov[..., t, dX:, :dX] = np.swapaxes(sig_xu, -1, -2)
-        cov[..., t, dX:, dX:] = Kt @ sig_xu + S[..., t, :, :]
-        if t < T - 1:
-            Ft = F[..., t, :, :]
-            mu_x = np.einsum("...ij,...j->...i", Ft, mean[..., t, :]) + f[..., t, :]
-            sig_x = Ft @ cov[..., t, :, :] @ np.swapaxes(Ft, -1, -2)
-            if D is not None:
-                sig_x = sig_x + D[..., t, :, :]
-            sig_x = symmetrize(sig_x)
+    # y_t = L_t x_t + [0; k_t] + [0; ε], L_t = [I; K_t]: the closed loop is x' = M_t x + b_t + noise, with
+    # M_t = F_t L_t, b_t = F_u k_t + f_t and noise covariance Q_t = F_u S_t F_uᵀ + D_t (all t at once).
+    L = np.concatenate([np.broadcast_to(np.eye(dX), (*K.shape[:-2], dX, dX)), K], axis=-2)
+    Fu = F[..., dX:]
+    M = F @ L
+    b = (Fu @ k[..., None])[..., 0] + f
+    Q = Fu @ S @ np.swapaxes(Fu, -1, -2)
+    if D is not None:
+        Q = Q + D
+    mu_x = np.zeros((*batch, T, dX))
+    sig_x = np.zeros((*batch, T, dX, dX))
+    mu_x[..., 0, :] = x0_mean
+    sig_x[..., 0, :, :] = x0_cov
+    for t in range(T - 1):
+        Mt = M[..., t, :, :]
+        mu_x[..., t + 1, :] = (Mt @ mu_x[..., t, :, None])[..., 0] + b[..., t, :]
+        sig_x[..., t + 1, :, :] = Mt @ sig_x[..., t, :, :] @ np.swapaxes(Mt, -1, -2) + Q[..., t, :, :]
+    sig_x = symmetrize(sig_x)
+    mean = np.concatenate([mu_x, (K @ mu_x[..., None])[..., 0] + k], axis=-1)
+    cov = L @ sig_x @ np.swapaxes(L, -1, -2)
+    cov[..., dX:, dX:] += S
     return StateActionMarginals(mean, cov)
 
 
@@ -215,8 +222,8 @@ def expected_cost(marginals: StateActionMarginals, C: np.ndarray, c: np.ndarray,
                   cc: np.ndarray | float = 0.0) -> np.ndarray:
     """E[½ yᵀCy + cᵀy + cc] per step under Gaussian marginals: cc + ½ tr(ΣC) + ½ μᵀCμ + μᵀc → ``(..., T)``."""
     mu, sig = marginals
-    return (cc + 0.5 * np.einsum("...ij,...ji->...", sig, C) + 0.5 * np.einsum("...i,...ij,...j->...", mu, C, mu)
-            + np.einsum("...i,...i->...", mu, c))
+    quad = (mu[..., None, :] @ C @ mu[..., :, None])[..., 0, 0]
+    return cc + 0.5 * np.sum(sig * np.swapaxes(C, -1, -2), axis=(-2, -1)) + 0.5 * quad + np.sum(mu * c, axis=-1)
 
 
 def trajectory_kl(new: LinearGaussianController, old: LinearGaussianController,
@@ -233,13 +240,12 @@ def trajectory_kl(new: LinearGaussianController, old: LinearGaussianController,
     mu_x = marginals.mean[..., :dX]
     sig_x = marginals.cov[..., :dX, :dX]
     dK = new.K - old.K
-    dm = np.einsum("...ij,...j->...i", dK, mu_x) + new.k - old.k
+    dm = (dK @ mu_x[..., None])[..., 0] + new.k - old.k
     P = old.precision
     logdet_new = 2.0 * np.log(np.diagonal(new.chol, axis1=-2, axis2=-1)).sum(-1)
     logdet_old = 2.0 * np.log(np.diagonal(old.chol, axis1=-2, axis2=-1)).sum(-1)
-    kl = 0.5 * (
-        np.einsum("...ij,...ji->...", P, new.cov) - new.dU + logdet_old - logdet_new
-        + np.einsum("...i,...ij,...j->...", dm, P, dm)
-        + np.einsum("...ji,...jk,...kl,...li->...", dK, P, dK, sig_x)
-    )
+    trace_cov = np.sum(P * new.cov, axis=(-2, -1))  # tr(P Σ_new), both symmetric
+    mahalanobis = (dm[..., None, :] @ P @ dm[..., :, None])[..., 0, 0]
+    trace_gain = np.sum((P @ dK @ sig_x) * dK, axis=(-2, -1))  # tr(ΔKᵀ P ΔK Σ_x)
+    kl = 0.5 * (trace_cov - new.dU + logdet_old - logdet_new + mahalanobis + trace_gain)
     return np.maximum(kl, 0.0)

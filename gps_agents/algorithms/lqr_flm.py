@@ -78,6 +78,8 @@ class LQRFLM(TrajectoryAlgorithm):
     :param prior_min_samples_per_cluster: tuples per component.
     :param prior_max_samples: trajectories in the prior's window.
     :param prior_strength: pseudo-observations of the prior.
+    :param prior_em_iterations: EM iterations per update of a warm-started mixture (see
+        :class:`~gps_agents.dynamics.GMMPrior`); fewer make the update cheaper.
     :param dynamics_regularization: diagonal added before conditioning the joint Gaussian.
     :param initial_eta: starting η of the dual search.
     :param conditions: condition labels to train on (default: all training conditions).
@@ -112,6 +114,7 @@ class LQRFLM(TrajectoryAlgorithm):
         prior_min_samples_per_cluster: int = 40,
         prior_max_samples: int = 20,
         prior_strength: float = 1.0,
+        prior_em_iterations: int = 100,
         dynamics_regularization: float = 1e-6,
         initial_eta: float = 1.0,
         conditions: list[Any] | None = None,
@@ -137,6 +140,7 @@ class LQRFLM(TrajectoryAlgorithm):
             "dynamics_prior": dynamics_prior, "prior_max_clusters": int(prior_max_clusters),
             "prior_min_samples_per_cluster": int(prior_min_samples_per_cluster),
             "prior_max_samples": int(prior_max_samples), "prior_strength": float(prior_strength),
+            "prior_em_iterations": int(prior_em_iterations),
             "dynamics_regularization": float(dynamics_regularization), "initial_eta": float(initial_eta),
         }
         self._cost_env = None
@@ -170,7 +174,7 @@ class LQRFLM(TrajectoryAlgorithm):
         h = self.hyper
         seed = None if self.seed is None else (self.seed * 1000 + m) % 2**32  # sklearn takes 32-bit seeds
         return GMMPrior(h["prior_max_clusters"], h["prior_min_samples_per_cluster"], h["prior_max_samples"],
-                        h["prior_strength"], seed)
+                        h["prior_strength"], seed, h["prior_em_iterations"])
 
     @property
     def cost_env(self):

@@ -18,7 +18,14 @@ import numpy as np
 
 from gps_agents.dynamics import LinearGaussianDynamics
 from gps_agents.linear_gaussian import LinearGaussianController
-from gps_agents.lqr import anchor_surrogate, backward_pass, controller_from_backward, forward_pass, trajectory_kl
+from gps_agents.lqr import (
+    backward_pass,
+    controller_from_backward,
+    forward_pass,
+    policy_log_quadratic,
+    surrogate_from_quadratic,
+    trajectory_kl,
+)
 
 
 class PDSearchError(RuntimeError):
@@ -70,12 +77,16 @@ def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGau
     passes = np.zeros(M, dtype=np.int64)
     kl = np.full(M, np.inf)
     best = prev.copy()
+    log_quadratic = policy_log_quadratic(prev)[:2]  # −log p̄ as (M, v), the same for every η
     for _ in range(max_iter):
         active = np.flatnonzero(~done)
         if active.size == 0:
             break
-        new, eta[active], extra = _pd_backward(prev[active], F[active], f[active], C[active], c[active], eta[active],
-                                               max_eta, del0, active, iteration)
+        new, eta_used, extra = _pd_backward([q[active] for q in log_quadratic], F[active], f[active], C[active],
+                                            c[active], eta[active], max_eta, del0, active, iteration)
+        # η below a value that failed the PD test is never tried again
+        lo[active] = np.where(extra > 0, np.maximum(lo[active], eta_used - _last_increment(extra, del0)), lo[active])
+        eta[active] = eta_used
         passes[active] += 1 + extra
         marginals = forward_pass(new, F[active], f[active], D[active], x0_mean[active], x0_cov[active])
         kl_a = trajectory_kl(new, prev[active], marginals).sum(-1)
@@ -95,13 +106,18 @@ def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGau
     return KLStepResult(best, eta, kl, passes, done)
 
 
-def _pd_backward(prev, F, f, C, c, eta, max_eta, del0, conditions, iteration):
+def _last_increment(extra: np.ndarray, del0: float) -> np.ndarray:
+    """The size of the last PD-fix increment after ``extra`` doublings (del0 · 2^(extra−1))."""
+    return del0 * 2.0 ** np.maximum(extra - 1, 0)
+
+
+def _pd_backward(log_quadratic, F, f, C, c, eta, max_eta, del0, conditions, iteration):
     """Backward pass at η, raising η where Q̃_uu is not PD. Returns the controllers, the η used, extra passes."""
     eta = eta.copy()
     delta = np.full(len(eta), del0)
     extra = np.zeros(len(eta), dtype=np.int64)
     while True:
-        Ct, ct = anchor_surrogate(C, c, prev, eta)
+        Ct, ct = surrogate_from_quadratic(C, c, *log_quadratic, eta)
         result = backward_pass(F, f, Ct, ct)
         failed = result.failed_step >= 0
         if not failed.any():

@@ -1,0 +1,219 @@
+"""LQR-FLM on peg insertion: with the GMM prior, without it, and the ILQG known-model line.
+
+    python scripts/bench_insertion.py --env gps/Insertion2D-v0 --seeds 0 1 2 3 4 --iterations 15
+    python scripts/bench_insertion.py --report          # tables and the figure from the runs on disk
+
+Each run writes one CSV per (env, variant, seed) under ``results/insertion/``; runs already on disk are
+skipped, so an interrupted benchmark resumes where it stopped. A row per iteration records the env steps,
+the episodes per condition so far, the sample cost and success, the deterministic (noise-free) success
+of every training condition's controller (evaluated on the env, not counted as training steps), the
+per-phase times (sampling, cost expansion, dynamics fit, dual search) and the η search's passes.
+``--report`` writes ``results/insertion.md`` and ``results/insertion.png`` (cost and success against env
+steps, mean ± std over seeds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import envs  # noqa: F401  (registers gps/*)
+from gps_agents import ILQG, LQRFLM
+from gps_agents.evaluation import evaluate_conditions
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "results" / "insertion"
+
+#: variant -> (agent class, constructor kwargs); num_samples is per condition per iteration
+VARIANTS = {
+    "lqr_flm_prior": (LQRFLM, {"num_samples": 5}),
+    # plain regression, well posed: N > dX + dU (2-D: 21, 3-D: 33)
+    "lqr_flm_no_prior": (LQRFLM, {"dynamics_prior": None}),
+    "ilqg_known_model": (ILQG, {"num_samples": 1, "max_iter": 200}),
+}
+FIELDS = ["iteration", "env_steps", "episodes_per_condition", "sample_cost", "sample_success", "det_success_all",
+          "det_success", "det_cost", "sample_s", "update_s", "cost_s", "fit_s", "dual_s", "eta_passes", "kl",
+          "kl_target", "step_mult"]
+
+
+def no_prior_samples(env_id: str) -> int:
+    env = gym.make(env_id).unwrapped
+    return env.state_space.shape[0] + env.action_space.shape[0] + 4
+
+
+def run(env_id: str, variant: str, seed: int, iterations: int) -> Path:
+    """Train one agent, evaluating the deterministic controllers after every iteration."""
+    path = OUT / env_id.replace("/", "-") / f"{variant}_seed{seed}.csv"
+    if path.exists():
+        print(f"skip {path.relative_to(ROOT)} (done)")
+        return path
+    cls, kwargs = VARIANTS[variant]
+    kwargs = dict(kwargs)
+    if variant == "lqr_flm_no_prior":
+        kwargs["num_samples"] = no_prior_samples(env_id)
+    agent = cls(env=gym.make(env_id), seed=seed, **kwargs)
+    from stable_baselines3.common.logger import configure
+
+    agent.set_logger(configure(None, []))
+    M, N, T = agent.task.num_conditions, agent.num_samples, agent.task.horizon
+    rows = []
+    started = time.time()
+    for it in range(1, iterations + 1):
+        agent.learn(M * N * T, reset_num_timesteps=False, log_interval=0)
+        v = dict(agent.logger.name_to_value)
+        ev = evaluate_conditions(agent, lambda: gym.make(env_id), list(range(M)), episodes_per_condition=1)
+        samples = agent.last_samples
+        rows.append({
+            "iteration": it, "env_steps": agent.num_timesteps, "episodes_per_condition": it * N,
+            "sample_cost": float(samples.total_cost().mean()), "sample_success": float(np.nanmean(samples.success)),
+            "det_success_all": float(all(s == 1.0 for s in ev["per_condition_success"])),
+            "det_success": json.dumps(ev["per_condition_success"]), "det_cost": ev["cost_mean"],
+            "sample_s": v.get("time/sample_s"), "update_s": v.get("time/update_s"), "cost_s": v.get("time/cost_s"),
+            "fit_s": v.get("time/fit_s"), "dual_s": v.get("time/dual_s"), "eta_passes": v.get("train/eta_passes"),
+            "kl": v.get("train/kl"), "kl_target": v.get("train/kl_target"), "step_mult": v.get("train/step_mult"),
+        })
+        r = rows[-1]
+        print(f"{env_id} {variant} seed {seed} it {it:2d}: det {ev['per_condition_success']} cost {r['det_cost']:.1f} "
+              f"update/sample {r['update_s'] / r['sample_s']:.2f} passes {r['eta_passes']}", flush=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+    tmp.replace(path)
+    print(f"wrote {path.relative_to(ROOT)} ({time.time() - started:.0f} s)")
+    return path
+
+
+# ----------------------------------------------------------------------------- report
+def load_runs(env_id: str, variant: str) -> list[list[dict]]:
+    folder = OUT / env_id.replace("/", "-")
+    runs = []
+    for path in sorted(folder.glob(f"{variant}_seed*.csv")):
+        with open(path) as fh:
+            runs.append([{k: (json.loads(v) if k == "det_success" else float(v) if v not in ("", "None") else np.nan)
+                          for k, v in row.items()} for row in csv.DictReader(fh)])
+    return runs
+
+
+def episodes_to_success(run_rows: list[dict]) -> float:
+    """Episodes per condition until every condition's deterministic controller first succeeds (inf: never)."""
+    for row in run_rows:
+        if row["det_success_all"] == 1.0:
+            return row["episodes_per_condition"]
+    return np.inf
+
+
+def fmt_mean_std(values) -> str:
+    values = np.asarray(values, dtype=float)
+    finite = values[np.isfinite(values)]
+    if finite.size == 0:
+        return "never"
+    text = f"{finite.mean():.1f} ± {finite.std():.1f}"
+    return text + (f" ({values.size - finite.size} never)" if finite.size < values.size else "")
+
+
+def report(env_ids: list[str], iteration_targets: dict[str, int]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lines = ["# LQR-FLM on peg insertion", "", "Made by:", "", "```"]
+    lines += [f"python scripts/bench_insertion.py --env {e} --seeds 0 1 2 3 4 --iterations {iteration_targets[e]}"
+              for e in env_ids]
+    lines += ["python scripts/bench_insertion.py --report", "```", "",
+              f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}; one "
+              "process, runs in sequence. 'Success' is the deterministic (noise-free) controller of every training "
+              "condition inserting the peg (the env's `is_success`), evaluated after each iteration; the sample "
+              "columns are the noisy training episodes.", ""]
+    fig, axes = plt.subplots(2, len(env_ids), figsize=(6 * len(env_ids), 7), squeeze=False)
+    for col, env_id in enumerate(env_ids):
+        target = iteration_targets[env_id]
+        lines += [f"## {env_id}", "", "| variant | seeds | samples/cond/iter | episodes/cond to success (mean ± std) | "
+                  f"seeds succeeding within {target} iterations | final sample success | final det. cost |",
+                  "|---|---|---|---|---|---|---|"]
+        per_variant = {}
+        for variant in VARIANTS:
+            runs = load_runs(env_id, variant)
+            if not runs:
+                continue
+            n = runs[0][0]["episodes_per_condition"]
+            eps = [episodes_to_success(r) for r in runs]
+            per_variant[variant] = eps
+            within = sum(1 for e in eps if e <= target * n)
+            final_success = np.mean([r[-1]["sample_success"] for r in runs])
+            final_cost = np.mean([r[-1]["det_cost"] for r in runs])
+            lines.append(f"| {variant} | {len(runs)} | {int(n)} | {fmt_mean_std(eps)} | {within} / {len(runs)} | "
+                         f"{final_success:.2f} | {final_cost:.1f} |")
+            steps = np.array([[row["env_steps"] for row in r] for r in runs])
+            for ax, key, label in ((axes[0, col], "det_cost", "cost (deterministic)"),
+                                   (axes[1, col], "det_success", "success rate (deterministic)")):
+                if key == "det_success":
+                    values = np.array([[np.mean(row[key]) for row in r] for r in runs])
+                else:
+                    values = np.array([[row[key] for row in r] for r in runs])
+                mean, std = values.mean(0), values.std(0)
+                ax.plot(steps.mean(0), mean, label=variant)
+                ax.fill_between(steps.mean(0), mean - std, mean + std, alpha=0.2)
+                ax.set_xscale("log")
+                ax.set_xlabel("env steps")
+                ax.set_ylabel(label)
+                ax.set_title(env_id)
+        axes[0, col].legend()
+        if "lqr_flm_prior" in per_variant and "lqr_flm_no_prior" in per_variant:
+            prior = np.array(per_variant["lqr_flm_prior"], dtype=float)
+            none = np.array(per_variant["lqr_flm_no_prior"], dtype=float)
+            p, q = np.mean(prior[np.isfinite(prior)]), np.mean(none[np.isfinite(none)]) if np.isfinite(none).any() else np.inf
+            bound = " (lower bound: some no-prior runs never succeeded)" if not np.all(np.isfinite(none)) else ""
+            lines += ["", f"GMM prior vs none: episodes to success {q:.1f} / {p:.1f} = **{q / p:.1f}×**{bound} "
+                      "(target ≥ 4, the paper reports 4–8×)."]
+        prior_runs = load_runs(env_id, "lqr_flm_prior")
+        if prior_runs:
+            rows = [row for r in prior_runs for row in r]
+            ratio = np.array([row["update_s"] / row["sample_s"] for row in rows])
+            passes = np.array([row["eta_passes"] for row in rows])
+            fit = np.array([row["fit_s"] for row in rows]) / len(prior_runs[0][0]["det_success"])
+            lines += ["", "Compute of LQR-FLM with the prior (all iterations of all seeds):", "",
+                      f"- update / sampling time per iteration: median {np.median(ratio):.2f}, mean {ratio.mean():.2f}, "
+                      f"max {ratio.max():.2f}; iterations with ratio ≤ 1: {np.mean(ratio <= 1) * 100:.0f}% "
+                      f"(the first iteration, whose mixture starts from k-means: {np.median([r[0]['update_s'] / r[0]['sample_s'] for r in prior_runs]):.2f})",
+                      f"- η search: {passes.mean():.1f} backward/forward passes on average (max {passes.max():.0f})",
+                      f"- dynamics fit incl. GMM update per condition: median {np.median(fit) * 1e3:.0f} ms", ""]
+    fig.tight_layout()
+    fig.savefig(ROOT / "results" / "insertion.png", dpi=110)
+    (ROOT / "results" / "insertion.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", nargs="+", default=["gps/Insertion2D-v0"], help="env ids")
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--iterations", type=int, default=15, help="iterations per run")
+    parser.add_argument("--report", action="store_true", help="only write the tables and the figure")
+    args = parser.parse_args(argv)
+    targets = {"gps/Insertion2D-v0": 15, "gps/Insertion3D-v0": 20}
+    if not args.report:
+        for env_id in args.env:
+            for variant in args.variants:
+                seeds = args.seeds[:1] if variant == "ilqg_known_model" else args.seeds  # deterministic
+                for seed in seeds:
+                    run(env_id, variant, seed, min(args.iterations, 3) if variant == "ilqg_known_model" else args.iterations)
+    done = [e for e in targets if (OUT / e.replace("/", "-")).exists()]
+    report(done, targets)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
