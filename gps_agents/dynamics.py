@@ -124,9 +124,10 @@ def _gaussian_mixture(n_components: int, random_state: int | None, max_iter: int
     """scikit-learn's full-covariance EM, warm-started across updates (imported lazily: it is slow to import)."""
     from sklearn.mixture import GaussianMixture
 
+    # k-means++ seeding: the first update's initialisation, ten times cheaper than a full k-means here
     return GaussianMixture(n_components=n_components, covariance_type="full", reg_covar=1e-6, max_iter=max_iter,
-                           warm_start=True, random_state=random_state, weights_init=weights, means_init=means,
-                           precisions_init=precisions)
+                           init_params="k-means++", warm_start=True, random_state=random_state, weights_init=weights,
+                           means_init=means, precisions_init=precisions)
 
 
 class GMMPrior:
@@ -137,17 +138,21 @@ class GMMPrior:
     :param max_samples: trajectories kept in the window.
     :param strength: pseudo-observations the prior counts as.
     :param seed: seed of the mixture's initialisation (used when the number of components changes).
+    :param max_points: fit the mixture on at most this many tuples (every k-th of the window's, which are
+        strongly correlated in time); ``None`` uses all of them.
     :param em_iterations: EM iterations per update at most (fewer if EM converges). The mixture is
         warm-started from the last update, also when the window's growth changes the number of components
         (see :meth:`_regrown`), so iterations accumulate across updates as in incremental EM; the first
-        update starts from k-means.
+        update starts from k-means++ seeds.
     """
 
     def __init__(self, max_clusters: int = 20, min_samples_per_cluster: int = 40, max_samples: int = 20,
-                 strength: float = 1.0, seed: int | None = None, em_iterations: int = 100) -> None:
+                 strength: float = 1.0, seed: int | None = None, em_iterations: int = 100,
+                 max_points: int | None = None) -> None:
         if em_iterations < 1:
             raise ValueError(f"em_iterations must be at least 1, got {em_iterations}.")
         self.em_iterations = int(em_iterations)
+        self.max_points = max_points
         self.max_clusters = max_clusters
         self.min_samples_per_cluster = min_samples_per_cluster
         self.max_samples = max_samples
@@ -170,6 +175,8 @@ class GMMPrior:
         self.X, self.U = self.X[-self.max_samples:], self.U[-self.max_samples:]  # fixes the original's off-by-one
         from sklearn.exceptions import ConvergenceWarning  # imported here: scikit-learn takes seconds to import
         points = self.tuples(self.X, self.U).reshape(-1, 2 * X.shape[2] + U.shape[2])
+        if self.max_points is not None and len(points) > self.max_points:
+            points = points[::-(-len(points) // self.max_points)]
         K = int(max(2, min(self.max_clusters, len(points) // self.min_samples_per_cluster)))
         seed = None if self.seed is None else (self.seed + self.updates) % 2**32
         if self.gmm is None:

@@ -37,6 +37,7 @@ VARIANTS = {
     "lqr_flm_prior": (LQRFLM, {"num_samples": 5}),
     # plain regression, well posed: N > dX + dU (2-D: 21, 3-D: 33)
     "lqr_flm_no_prior": (LQRFLM, {"dynamics_prior": None}),
+    # known model: the first iteration runs the initial (zero) plan, the second the converged plan
     "ilqg_known_model": (ILQG, {"num_samples": 1, "max_iter": 200}),
 }
 FIELDS = ["iteration", "env_steps", "episodes_per_condition", "sample_cost", "sample_success", "det_success_all",
@@ -183,10 +184,11 @@ def report(env_ids: list[str], iteration_targets: dict[str, int]) -> None:
             ratio = np.array([row["update_s"] / row["sample_s"] for row in rows])
             passes = np.array([row["eta_passes"] for row in rows])
             fit = np.array([row["fit_s"] for row in rows]) / len(prior_runs[0][0]["det_success"])
+            first = np.median([r[0]["update_s"] / r[0]["sample_s"] for r in prior_runs])
             lines += ["", "Compute of LQR-FLM with the prior (all iterations of all seeds):", "",
                       f"- update / sampling time per iteration: median {np.median(ratio):.2f}, mean {ratio.mean():.2f}, "
                       f"max {ratio.max():.2f}; iterations with ratio ≤ 1: {np.mean(ratio <= 1) * 100:.0f}% "
-                      f"(the first iteration, whose mixture starts from k-means: {np.median([r[0]['update_s'] / r[0]['sample_s'] for r in prior_runs]):.2f})",
+                      f"(the first iteration, whose mixture starts from k-means: {first:.2f})",
                       f"- η search: {passes.mean():.1f} backward/forward passes on average (max {passes.max():.0f})",
                       f"- dynamics fit incl. GMM update per condition: median {np.median(fit) * 1e3:.0f} ms", ""]
     fig.tight_layout()
@@ -209,7 +211,7 @@ def main(argv=None) -> int:
             for variant in args.variants:
                 seeds = args.seeds[:1] if variant == "ilqg_known_model" else args.seeds  # deterministic
                 for seed in seeds:
-                    run(env_id, variant, seed, min(args.iterations, 3) if variant == "ilqg_known_model" else args.iterations)
+                    run(env_id, variant, seed, 2 if variant == "ilqg_known_model" else args.iterations)
     done = [e for e in targets if (OUT / e.replace("/", "-")).exists()]
     report(done, targets)
     return 0

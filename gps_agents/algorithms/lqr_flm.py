@@ -78,8 +78,12 @@ class LQRFLM(TrajectoryAlgorithm):
     :param prior_min_samples_per_cluster: tuples per component.
     :param prior_max_samples: trajectories in the prior's window.
     :param prior_strength: pseudo-observations of the prior.
-    :param prior_em_iterations: EM iterations per update of a warm-started mixture (see
-        :class:`~gps_agents.dynamics.GMMPrior`); fewer make the update cheaper.
+    :param prior_em_iterations: EM iterations per update of the warm-started mixture (see
+        :class:`~gps_agents.dynamics.GMMPrior`). The default (2, incremental EM) keeps an update cheaper than
+        the sampling it follows; 100 runs EM to convergence each time, as the original did (measured on
+        Insertion2D: a few iterations fewer to success, an update 2–7× slower than its sampling).
+    :param prior_max_points: fit the mixture on at most this many of the window's tuples (every k-th; they are
+        strongly correlated in time); ``None`` uses all of them, as the original did.
     :param dynamics_regularization: diagonal added before conditioning the joint Gaussian.
     :param initial_eta: starting η of the dual search.
     :param conditions: condition labels to train on (default: all training conditions).
@@ -114,7 +118,8 @@ class LQRFLM(TrajectoryAlgorithm):
         prior_min_samples_per_cluster: int = 40,
         prior_max_samples: int = 20,
         prior_strength: float = 1.0,
-        prior_em_iterations: int = 100,
+        prior_em_iterations: int = 2,
+        prior_max_points: int | None = 1000,
         dynamics_regularization: float = 1e-6,
         initial_eta: float = 1.0,
         conditions: list[Any] | None = None,
@@ -140,7 +145,7 @@ class LQRFLM(TrajectoryAlgorithm):
             "dynamics_prior": dynamics_prior, "prior_max_clusters": int(prior_max_clusters),
             "prior_min_samples_per_cluster": int(prior_min_samples_per_cluster),
             "prior_max_samples": int(prior_max_samples), "prior_strength": float(prior_strength),
-            "prior_em_iterations": int(prior_em_iterations),
+            "prior_em_iterations": int(prior_em_iterations), "prior_max_points": prior_max_points,
             "dynamics_regularization": float(dynamics_regularization), "initial_eta": float(initial_eta),
         }
         self._cost_env = None
@@ -168,13 +173,15 @@ class LQRFLM(TrajectoryAlgorithm):
         self.eta = np.full(M, h["initial_eta"])
         self.step_mult = np.ones(M)
         self.priors = [self._new_prior(m) for m in range(M)] if h["dynamics_prior"] == "gmm" else None
+        if self.priors is not None:
+            import sklearn.mixture  # noqa: F401  (import once here, not inside the first update's timing)
         self.policy.set_controllers(self.controllers, task.x0)
 
     def _new_prior(self, m: int) -> GMMPrior:
         h = self.hyper
         seed = None if self.seed is None else (self.seed * 1000 + m) % 2**32  # sklearn takes 32-bit seeds
         return GMMPrior(h["prior_max_clusters"], h["prior_min_samples_per_cluster"], h["prior_max_samples"],
-                        h["prior_strength"], seed, h["prior_em_iterations"])
+                        h["prior_strength"], seed, h["prior_em_iterations"], h["prior_max_points"])
 
     @property
     def cost_env(self):

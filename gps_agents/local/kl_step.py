@@ -20,7 +20,6 @@ from gps_agents.dynamics import LinearGaussianDynamics
 from gps_agents.linear_gaussian import LinearGaussianController
 from gps_agents.lqr import (
     backward_pass,
-    controller_from_backward,
     forward_pass,
     policy_log_quadratic,
     surrogate_from_quadratic,
@@ -82,10 +81,11 @@ def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGau
         active = np.flatnonzero(~done)
         if active.size == 0:
             break
-        new, eta_used, extra = _pd_backward([q[active] for q in log_quadratic], F[active], f[active], C[active],
-                                            c[active], eta[active], max_eta, del0, active, iteration)
-        # η below a value that failed the PD test is never tried again
-        lo[active] = np.where(extra > 0, np.maximum(lo[active], eta_used - _last_increment(extra, del0)), lo[active])
+        new, eta_used, extra, last_failed = _pd_backward([q[active] for q in log_quadratic], F[active], f[active],
+                                                         C[active], c[active], eta[active], max_eta, del0, active,
+                                                         iteration)
+        # η at or below a value that failed the PD test is never tried again
+        lo[active] = np.where(np.isfinite(last_failed), np.maximum(lo[active], last_failed), lo[active])
         eta[active] = eta_used
         passes[active] += 1 + extra
         marginals = forward_pass(new, F[active], f[active], D[active], x0_mean[active], x0_cov[active])
@@ -106,30 +106,35 @@ def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGau
     return KLStepResult(best, eta, kl, passes, done)
 
 
-def _last_increment(extra: np.ndarray, del0: float) -> np.ndarray:
-    """The size of the last PD-fix increment after ``extra`` doublings (del0 · 2^(extra−1))."""
-    return del0 * 2.0 ** np.maximum(extra - 1, 0)
-
-
 def _pd_backward(log_quadratic, F, f, C, c, eta, max_eta, del0, conditions, iteration):
-    """Backward pass at η, raising η where Q̃_uu is not PD. Returns the controllers, the η used, extra passes."""
+    """Backward pass at η, raising η where Q̃_uu is not PD (only those conditions are solved again).
+
+    The increment starts at max(del0, η/10) and doubles (the original's started at del0 = 1e-4 whatever
+    η was, so a fix at η ≈ 1 took a dozen passes). Returns the controllers, the η used, the extra passes
+    and the last η that failed (or NaN).
+    """
     eta = eta.copy()
-    delta = np.full(len(eta), del0)
     extra = np.zeros(len(eta), dtype=np.int64)
-    while True:
-        Ct, ct = surrogate_from_quadratic(C, c, *log_quadratic, eta)
-        result = backward_pass(F, f, Ct, ct)
-        failed = result.failed_step >= 0
-        if not failed.any():
-            return controller_from_backward(result), eta, extra
+    last_failed = np.full(len(eta), np.nan)
+    result = backward_pass(F, f, *surrogate_from_quadratic(C, c, *log_quadratic, eta))
+    K, k, Quu, status = result.K, result.k, result.Quu, result.failed_step.copy()
+    delta = np.maximum(del0, 0.1 * eta)
+    while np.any(status >= 0):
+        failed = np.flatnonzero(status >= 0)
+        last_failed[failed] = eta[failed]
         eta[failed] += delta[failed]
         delta[failed] *= 2.0
         extra[failed] += 1
-        if np.any(eta[failed] >= max_eta):
-            m = int(conditions[np.flatnonzero(failed & (eta >= max_eta))[0]])
+        too_large = failed[eta[failed] >= max_eta]
+        if too_large.size:
+            m = int(conditions[too_large[0]])
             where = f" at iteration {iteration}" if iteration is not None else ""
             raise PDSearchError(
                 f"Condition {m}{where}: no positive-definite LQR solution even for η = {max_eta:g} (failing step "
-                f"{int(result.failed_step[np.flatnonzero(failed)[0]])}). The cost or the fitted dynamics are not usable "
-                "there: check for NaN/Inf in the samples or a non-convex cost term."
+                f"{int(status[too_large[0]])}). The cost or the fitted dynamics are not usable there: check for "
+                "NaN/Inf in the samples or a non-convex cost term."
             )
+        quad = [q[failed] for q in log_quadratic]
+        retry = backward_pass(F[failed], f[failed], *surrogate_from_quadratic(C[failed], c[failed], *quad, eta[failed]))
+        K[failed], k[failed], Quu[failed], status[failed] = retry.K, retry.k, retry.Quu, retry.failed_step
+    return LinearGaussianController.from_precision(K, k, Quu), eta, extra, last_failed
