@@ -17,6 +17,8 @@ Every registered ``gps/*`` env derives from :class:`TrajectoryEnv` and so offers
   is exactly ``-l_t(x_t, u_t)`` for the (clipped) action that was applied.
 * **Success.** ``info["is_success"]`` on the last step, judged on x_{T-1}: the last state of the
   trajectory, the one the terminal cost weighs.
+* **Instability.** ``info["unstable"]`` is true when a step produced a non-finite state or the simulator
+  flagged it (MuJoCo resets a diverging simulation and warns); agents drop such samples.
 * **Known model (optional).** Analytic envs implement :class:`AnalyticModelMixin`.
 
 Subclasses implement ``_set_condition``, ``_next_state``, ``_cost_terms``, ``_success`` and
@@ -152,6 +154,10 @@ class TrajectoryEnv(gym.Env):
         """What a global policy sees; by default the state itself."""
         return x.copy()
 
+    def _step_was_unstable(self) -> bool:
+        """Whether the simulator flagged the last step (e.g. MuJoCo's bad-acceleration warning)."""
+        return False
+
     # ----------------------------------------------------------------- protocol
     @property
     def condition(self) -> Condition:
@@ -236,6 +242,7 @@ class TrajectoryEnv(gym.Env):
             info["is_success"] = bool(self._success(x))
         self._state = np.asarray(self._next_state(x, u), dtype=np.float64)
         self._t = t + 1
+        info["unstable"] = not np.all(np.isfinite(self._state)) or self._step_was_unstable()
         info["state"] = self._state.copy()
         info["t"] = self._t
         return self._observation(self._state), -l, False, last, info

@@ -53,6 +53,7 @@ class MujocoTrajectoryEnv(TrajectoryEnv):
                          2 * nv + 6 * k, ctrl[:, 0], ctrl[:, 1], render_mode, observation_dim)
         self.width, self.height, self.camera = width, height, camera
         self._renderer: mujoco.Renderer | None = None
+        self._warnings_before_step = self._warnings_after_step = 0
         self._jac = np.zeros((3, nv))
 
     # ----------------------------------------------------------------- state map
@@ -108,12 +109,23 @@ class MujocoTrajectoryEnv(TrajectoryEnv):
         self.data.qvel[:] = qvel
         return self.state_from_data(self.model, self.data)
 
+    _INSTABILITY_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                             mujoco.mjtWarning.mjWARN_BADQACC)
+
+    def _warning_count(self) -> int:
+        return sum(int(self.data.warning[w].number) for w in self._INSTABILITY_WARNINGS)
+
+    def _step_was_unstable(self) -> bool:
+        return self._warnings_after_step > self._warnings_before_step
+
     def _next_state(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        self._warnings_before_step = self._warning_count()
         nv = self.model.nv
         self.data.qpos[:] = x[:nv]
         self.data.qvel[:] = x[nv:2 * nv]
         self.data.ctrl[:] = u
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
+        self._warnings_after_step = self._warning_count()
         return self.state_from_data(self.model, self.data)
 
     def _render_frame(self) -> np.ndarray:

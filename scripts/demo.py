@@ -1,7 +1,7 @@
 """The project's main job on a default task: train, save, evaluate and plot (``make demo``).
 
-    python scripts/demo.py                                  # ILQG swing-up on gps/Pendulum-v0, seconds
-    python scripts/demo.py --env gps/CartPole-v0 -n 8000 -o /tmp/demo
+    python scripts/demo.py                                  # LQR-FLM on gps/Insertion2D-v0, about a minute
+    python scripts/demo.py --algo ilqg --env gps/Pendulum-v0 -o /tmp/demo     # ILQG swing-up, seconds
 
 It runs ``scripts/train.py`` (with a progress bar), then ``scripts/evaluate.py`` on the trained agent
 (a JSON and a GIF of one episode per training condition) and ``scripts/plot.py``'s learning-curve code
@@ -23,8 +23,8 @@ import plot
 import train
 from common import HelpFormatter, ScriptError, add_algo_env_args, run_cli
 
-DEFAULT_ALGO = "ilqg"  # the flagship agent, for now
-DEFAULT_ENV = "gps/Pendulum-v0"
+DEFAULT_ALGO = "lqr_flm"  # the flagship agent
+DEFAULT_ENV = "gps/Insertion2D-v0"
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -81,3 +81,14 @@ def test_ilqg_plans_through_mujoco_and_reaches_every_target():
 def test_rk4_models_are_refused_with_a_clear_message():
     with pytest.raises(ValueError, match="RK4"):
         ArmReachEnv(integrator="RK4")
+
+
+def test_a_diverging_mujoco_step_is_flagged_unstable(arm):
+    _, info = arm.reset(options={"condition": 0})
+    huge = info["state"].copy()
+    huge[2:4] = 1e12  # joint velocities past MuJoCo's "huge value" check: it resets and warns
+    arm.reset(options={"condition": 0, "state": huge})
+    _, _, _, _, info = arm.step(np.zeros(2))
+    assert info["unstable"] and np.all(np.isfinite(info["state"]))
+    _, _, _, _, info = arm.step(np.zeros(2))
+    assert not info["unstable"]

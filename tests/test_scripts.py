@@ -158,7 +158,7 @@ def test_missing_run(tmp_path):
 
 def test_demo(tmp_path):
     out = tmp_path / "demo"
-    proc = run_script("demo", "--env", ENV, "-n", "800", "-o", str(out), cwd=tmp_path)
+    proc = run_script("demo", "--algo", "ilqg", "--env", ENV, "-n", "800", "-o", str(out), cwd=tmp_path)
     run = out / "ilqg" / f"{ENV_DIR}_1"
     for name in (f"{ENV_DIR}.zip", "evaluation.json", "episodes.gif", "learning_curve.png", "evaluations.npz"):
         assert (run / name).is_file(), f"{name} missing from {run}"
