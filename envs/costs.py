@@ -25,17 +25,17 @@ def quadratic_cost(
     :param derivatives: return :class:`CostTerms` if true, else only ``l`` ``(N, K)``.
     """
     d = X - x_target
-    l = 0.5 * np.einsum("nki,ki,nki->nk", d, state_weights, d) + 0.5 * np.einsum("nkj,kj,nkj->nk", U, action_weights, U)
+    lx = state_weights * d
+    lu = action_weights * U
+    l = 0.5 * (np.sum(lx * d, axis=-1) + np.sum(lu * U, axis=-1))
     if not derivatives:
         return l
     N, K, dX = X.shape
     dU = U.shape[2]
-    lx = state_weights * d
-    lu = action_weights * U
     lxx = np.zeros((N, K, dX, dX))
-    lxx[..., np.arange(dX), np.arange(dX)] = state_weights
+    np.einsum("...ii->...i", lxx)[...] = state_weights  # write through the diagonal view
     luu = np.zeros((N, K, dU, dU))
-    luu[..., np.arange(dU), np.arange(dU)] = action_weights
+    np.einsum("...ii->...i", luu)[...] = action_weights
     lux = np.zeros((N, K, dU, dX))
     return CostTerms(l, lx, lu, lxx, luu, lux)
 

@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from gps_agents.linear_gaussian import LinearGaussianController, symmetrize
-from gps_agents.riccati import backward_batch, backward_loop
+from gps_agents.riccati import backward_batch
 
 
 class BackwardResult(NamedTuple):
@@ -89,11 +89,11 @@ def backward_pass(
     B = int(np.prod(batch))
 
     def flat(a, shape):
-        a = np.asarray(a, dtype=np.float64)
         full = (*batch, *shape)
-        if a.shape != full:  # broadcasting is slow next to a small pass: only when needed
-            a = np.broadcast_to(a, full)
-        return np.ascontiguousarray(a).reshape(B, *shape)
+        # conversions cost microseconds each, as much as a small pass: only when needed
+        if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == full and a.flags.c_contiguous):
+            a = np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), full))
+        return a.reshape(B, *shape)
 
     Fb, fb, Cb, cb = flat(F, (T, dX, n)), flat(f, (T, dX)), flat(C, (T, n, n)), flat(c, (T, n))
     use_box = u_lower is not None or u_upper is not None
@@ -111,12 +111,8 @@ def backward_pass(
     Vx = np.zeros((B, T, dX))
     dV = np.zeros((B, 2))
     status = np.empty(B, dtype=np.int64)
-    if B == 1:
-        status[0] = backward_loop(Fb[0], fb[0], Cb[0], cb[0], regb[0], H[0], use_hessian, noise_u, u_nom[0],
-                                  lower[0], upper[0], use_box, K[0], k[0], Quu[0], Vxx[0], Vx[0], dV[0])
-    else:
-        backward_batch(Fb, fb, Cb, cb, regb, H, use_hessian, noise_u, u_nom, lower, upper, use_box, K, k, Quu, Vxx,
-                       Vx, dV, status)
+    backward_batch(Fb, fb, Cb, cb, regb, H, use_hessian, noise_u, u_nom, lower, upper, use_box, K, k, Quu, Vxx, Vx, dV,
+                   status)
     return BackwardResult(
         K.reshape(*batch, T, dU, dX), k.reshape(*batch, T, dU), Quu.reshape(*batch, T, dU, dU),
         Vxx.reshape(*batch, T, dX, dX), Vx.reshape(*batch, T, dX), dV.reshape(*batch, 2), status.reshape(batch),

@@ -58,6 +58,43 @@ def cartpole_step(x, u, params, out):
     out[1] = x[1] + dt * out[3]
 
 
+@nb.njit(cache=True)
+def cartpole_jacobians(X, U, params, fx, fu):
+    """fx, fu of ``cartpole_step`` for a batch ``X (P, 4)``, ``U (P, 1)`` (the planner's hot path; the
+    vectorised numpy version in ``_acceleration_terms`` gives the same numbers and the Hessians)."""
+    mc, mp, l, g, dt = params[0], params[1], params[2], params[3], params[4]
+    for i in range(X.shape[0]):
+        s, c = np.sin(X[i, 1]), np.cos(X[i, 1])
+        w, f = X[i, 3], U[i, 0]
+        den = mc + mp * s * s
+        inv = 1.0 / den
+        c2 = c * c - s * s
+        acc_p = (f + mp * s * (l * w * w - g * c)) * inv
+        acc_t = ((mc + mp) * g * s - f * c - mp * l * w * w * s * c) / l * inv
+        d_th = 2 * mp * s * c  # dD/dθ
+        # d(acc)/d(θ, θ̇, f) = (dN − acc dD) / D
+        p_th = (mp * l * w * w * c - mp * g * c2 - acc_p * d_th) * inv
+        p_w = 2 * mp * l * w * s * inv
+        p_f = inv
+        t_th = (((mc + mp) * g * c + f * s - mp * l * w * w * c2) / l - acc_t * d_th) * inv
+        t_w = -2 * mp * w * s * c * inv
+        t_f = -c / l * inv
+        fx[i] = 0.0
+        for r, (a_th, a_w, a_f) in enumerate(((p_th, p_w, p_f), (t_th, t_w, t_f))):
+            fx[i, 2 + r, 1] = dt * a_th
+            fx[i, 2 + r, 3] = dt * a_w
+            fu[i, 2 + r, 0] = dt * a_f
+            fx[i, r, 1] = dt * dt * a_th
+            fx[i, r, 3] = dt * dt * a_w
+            fu[i, r, 0] = dt * dt * a_f
+        fx[i, 2, 2] += 1.0
+        fx[i, 3, 3] += 1.0
+        fx[i, 0, 0] += 1.0
+        fx[i, 1, 1] += 1.0
+        fx[i, 0, 2] += dt
+        fx[i, 1, 3] += dt
+
+
 class CartPoleEnv(AnalyticModelMixin, TrajectoryEnv):
     """Cart-pole swing-up from a start cart position to the origin (see the module docstring).
 
@@ -161,24 +198,12 @@ class CartPoleEnv(AnalyticModelMixin, TrajectoryEnv):
 
     def dynamics_derivatives(self, x, u):
         x, u = np.asarray(x, dtype=np.float64), np.asarray(u, dtype=np.float64)
-        _, acc_z = self._acceleration_terms(x, u, 1)
-        dt = self.dt
         shape = x.shape[:-1]
-        # a depends on x only through θ (index 1) and θ̇ (index 3)
-        acc_x = np.zeros((*shape, 2, 4))
-        acc_x[..., 1] = acc_z[..., 0]
-        acc_x[..., 3] = acc_z[..., 1]
-        fx = np.zeros((*shape, 4, 4))
-        fx[..., 2:, :] = dt * acc_x
-        fx[..., 2, 2] += 1.0
-        fx[..., 3, 3] += 1.0
-        fx[..., :2, :] = dt * fx[..., 2:, :]
-        fx[..., 0, 0] += 1.0
-        fx[..., 1, 1] += 1.0
-        fu = np.zeros((*shape, 4, 1))
-        fu[..., 2:, 0] = dt * acc_z[..., 2]
-        fu[..., :2, 0] = dt * dt * acc_z[..., 2]
-        return fx, fu
+        X = np.ascontiguousarray(x.reshape(-1, 4))
+        U = np.ascontiguousarray(np.broadcast_to(u, (*shape, 1)).reshape(-1, 1))
+        fx, fu = np.empty((len(X), 4, 4)), np.empty((len(X), 4, 1))
+        cartpole_jacobians(X, U, self.jit_params, fx, fu)
+        return fx.reshape(*shape, 4, 4), fu.reshape(*shape, 4, 1)
 
     def dynamics_hessians(self, x, u):
         x, u = np.asarray(x, dtype=np.float64), np.asarray(u, dtype=np.float64)
