@@ -36,6 +36,10 @@ class FitWarning(UserWarning):
     """A fit had to fall back (too few samples, a non-positive-definite covariance)."""
 
 
+class FitError(RuntimeError):
+    """A dynamics prior could not be fitted at all."""
+
+
 @dataclass
 class LinearGaussianDynamics:
     """x_{t+1} ~ N(F_t [x_t; u_t] + f_t, D_t) and x_0 ~ N(x0_mean, x0_cov); F at t = T-1 is zero."""
@@ -63,13 +67,15 @@ def niw_map_covariance(Y: np.ndarray, prior: NIWPrior | None) -> tuple[np.ndarra
     """
     N = Y.shape[0]
     mean = Y.mean(axis=0)
-    centred = Y - mean
-    emp = np.einsum("nki,nkj->kij", centred, centred) / N
+    centred = np.ascontiguousarray((Y - mean).transpose(1, 0, 2))  # (K, N, D)
+    scatter = np.swapaxes(centred, 1, 2) @ centred  # Σ_i (y_i − μ̂)(y_i − μ̂)ᵀ, one batched matmul
     if prior is None:
-        return mean, symmetrize(emp)
+        return mean, symmetrize(scatter) / N
     diff = mean - prior.mu0
-    scatter = N * emp + prior.Phi + (N * prior.m / (N + prior.m)) * np.einsum("ki,kj->kij", diff, diff)
-    return mean, symmetrize(scatter / (N + prior.n0))
+    scatter += prior.Phi
+    scatter += (N * prior.m / (N + prior.m)) * (diff[:, :, None] * diff[:, None, :])
+    scatter /= N + prior.n0
+    return mean, symmetrize(scatter)
 
 
 def condition_gaussian(mean: np.ndarray, cov: np.ndarray, n_in: int, regularization: float):
@@ -79,9 +85,10 @@ def condition_gaussian(mean: np.ndarray, cov: np.ndarray, n_in: int, regularizat
     """
     S_in = cov[:, :n_in, :n_in] + regularization * np.eye(n_in)
     S_cross = cov[:, :n_in, n_in:]
-    F = np.swapaxes(np.linalg.solve(S_in, S_cross), -1, -2)
-    f = mean[:, n_in:] - np.einsum("kij,kj->ki", F, mean[:, :n_in])
-    D = symmetrize(cov[:, n_in:, n_in:] - F @ S_in @ np.swapaxes(F, -1, -2))
+    G = np.linalg.solve(S_in, S_cross)  # S_in⁻¹ S_cross = Fᵀ
+    F = np.swapaxes(G, -1, -2)
+    f = mean[:, n_in:] - (F @ mean[:, :n_in, None])[..., 0]
+    D = symmetrize(cov[:, n_in:, n_in:] - np.swapaxes(S_cross, -1, -2) @ G)  # F S_in Fᵀ = S_crossᵀ S_in⁻¹ S_cross
     return F, f, D
 
 
@@ -184,10 +191,25 @@ class GMMPrior:
         elif self.gmm.n_components != K:
             self.gmm = self._regrown(K, points, seed)
         # One thread (BLAS and OpenMP, which k-means uses): on these small problems extra threads only
-        # contend, seen 60x slower on a busy 2-core machine.
+        # contend, seen 60x slower on a busy 2-core machine. (LQRFLM's whole update runs so, too.)
         with warnings.catch_warnings(), threadpool_limits(limits=1):
             warnings.simplefilter("ignore", ConvergenceWarning)
-            self.gmm.fit(points)
+            for attempt in range(4):
+                try:
+                    self.gmm.fit(points)
+                    break
+                except ValueError as err:  # a component collapsed onto too few (or degenerate) tuples
+                    if attempt == 3:
+                        raise FitError(f"The GMM prior could not be fitted even with reg_covar "
+                                       f"{self.gmm.reg_covar:g}: {err}") from err
+                    reg = self.gmm.reg_covar * 100.0
+                    self.gmm = _gaussian_mixture(K, seed, max(self.em_iterations, 10))
+                    self.gmm.reg_covar = reg
+            else:  # pragma: no cover - the loop always breaks or raises
+                pass
+        if self.gmm.reg_covar > 1e-6:
+            warnings.warn(f"GMM prior: a component collapsed; refitted from scratch with reg_covar "
+                          f"{self.gmm.reg_covar:g}.", FitWarning, stacklevel=2)
         self.n_points = len(points)
         self.updates += 1
 
@@ -211,10 +233,14 @@ class GMMPrior:
     def _log_joint(self, points: np.ndarray) -> np.ndarray:
         """log π_k N(y | μ_k, Σ_k) for points ``(P, D)`` → ``(P, K)``."""
         g = self.gmm
-        D = points.shape[1]
-        z = (points[None] - g.means_[:, None, :]) @ g.precisions_cholesky_  # (K, P, D), one matmul per component
-        logdet = np.log(np.diagonal(g.precisions_cholesky_, axis1=1, axis2=2)).sum(-1)
-        maha = np.sum(z * z, axis=-1).T  # (P, K)
+        P, D = points.shape
+        L = g.precisions_cholesky_  # (K, D, D)
+        K = len(L)
+        # z_k = (y − μ_k) L_k for every component in one matmul: y [L_1 … L_K] − [μ_1 L_1 … μ_K L_K]
+        z = (points @ L.transpose(1, 0, 2).reshape(D, K * D)).reshape(P, K, D)
+        z -= np.einsum("ki,kij->kj", g.means_, L)
+        logdet = np.log(np.diagonal(L, axis1=1, axis2=2)).sum(-1)
+        maha = np.einsum("pkd,pkd->pk", z, z)
         return np.log(g.weights_) + logdet - 0.5 * (maha + D * np.log(2 * np.pi))
 
     def _collapse(self, log_joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

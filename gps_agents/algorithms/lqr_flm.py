@@ -21,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3.common.vec_env import VecEnv
+from threadpoolctl import threadpool_limits
 
 from gps_agents.algorithms.base import TrajectoryAlgorithm
 from gps_agents.cost import QuadraticCost, quadratic_expansion
@@ -214,6 +215,11 @@ class LQRFLM(TrajectoryAlgorithm):
 
     # ------------------------------------------------------------------ update
     def _update(self, samples: TrajectorySamples) -> dict[str, float]:
+        # Every array here is small: one BLAS/OpenMP thread is faster, and far faster on a busy machine.
+        with threadpool_limits(limits=1):
+            return self._update_single_threaded(samples)
+
+    def _update_single_threaded(self, samples: TrajectorySamples) -> dict[str, float]:
         h, task = self.hyper, self.task
         started = time.perf_counter()
         costs = []
