@@ -1,6 +1,7 @@
 """LQR-FLM on peg insertion: with the GMM prior, without it, and the ILQG known-model line.
 
     python scripts/bench_insertion.py --env gps/Insertion2D-v0 --seeds 0 1 2 3 4 --iterations 15
+    python scripts/bench_insertion.py --fit-benchmark   # one condition's dynamics fit at dX=26, dU=7
     python scripts/bench_insertion.py --report          # tables and the figure from the runs on disk
 
 Each run writes one CSV per (env, variant, seed) under ``results/insertion/``; runs already on disk are
@@ -95,6 +96,56 @@ def run(env_id: str, variant: str, seed: int, iterations: int) -> Path:
     return path
 
 
+# ----------------------------------------------------------------------------- dynamics-fit micro-benchmark
+def fit_benchmark(dX: int = 26, dU: int = 7, T: int = 100, N: int = 5, calls: int = 50, seed: int = 0) -> dict:
+    """Median times of one condition's dynamics fit at the 3-D insertion's sizes (single-threaded, as in
+    LQRFLM): the GMM prior's per-step evaluation, the NIW fit given it, and the prior's EM update."""
+    import copy
+
+    from threadpoolctl import threadpool_limits
+
+    from gps_agents.dynamics import GMMPrior, fit_dynamics
+
+    rng = np.random.default_rng(seed)
+    A = np.eye(dX) + 0.05 * rng.standard_normal((dX, dX))
+    A *= 0.98 / np.abs(np.linalg.eigvals(A)).max()  # a stable linear system with noise
+    B = 0.1 * rng.standard_normal((dX, dU))
+
+    def trajectories(n):
+        X, U = np.zeros((n, T, dX)), rng.standard_normal((n, T, dU))
+        X[:, 0] = 0.1 * rng.standard_normal((n, dX))
+        for t in range(T - 1):
+            X[:, t + 1] = X[:, t] @ A.T + U[:, t] @ B.T + 0.01 * rng.standard_normal((n, dX))
+        return X, U
+
+    prior = GMMPrior(seed=seed, em_iterations=2, max_points=1000)
+    for _ in range(4):  # a full 20-trajectory window, as after four iterations
+        prior.update(*trajectories(N))
+    X, U = trajectories(N)
+
+    def median_ms(fn, n):
+        fn()
+        times = []
+        for _ in range(n):
+            started = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - started)
+        return float(np.median(times) * 1e3)
+
+    with threadpool_limits(limits=1):
+        niw, x0 = prior.eval(X, U), prior.initial_state()
+        result = {
+            "dims": {"dX": dX, "dU": dU, "T": T, "N": N, "window": len(prior.X), "components": prior.gmm.n_components},
+            "prior_eval_ms": median_ms(lambda: prior.eval(X, U), calls),
+            "niw_fit_ms": median_ms(lambda: fit_dynamics(X, U, niw, 1e-6, x0_prior=x0), calls),
+            "eval_and_fit_ms": median_ms(lambda: fit_dynamics(X, U, prior.eval(X, U), 1e-6,
+                                                              x0_prior=prior.initial_state()), calls),
+            "prior_update_ms": median_ms(lambda: copy.deepcopy(prior).update(X, U), 10),
+        }
+    (OUT / "fit_benchmark.json").write_text(json.dumps(result, indent=1))
+    return result
+
+
 # ----------------------------------------------------------------------------- report
 def load_runs(env_id: str, variant: str) -> list[list[dict]]:
     folder = OUT / env_id.replace("/", "-")
@@ -164,8 +215,14 @@ def report(env_ids: list[str], iteration_targets: dict[str, int]) -> None:
                 else:
                     values = np.array([[row[key] for row in r] for r in runs])
                 mean, std = values.mean(0), values.std(0)
+                low, high = mean - std, mean + std
+                if key == "det_success":
+                    low, high = np.clip(low, 0, 1), np.clip(high, 0, 1)
+                if variant == "ilqg_known_model":  # a reference: the converged plan, drawn across the plot
+                    ax.axhline(mean[-1], color="k", linestyle="--", label=f"{variant} (reference)")
+                    continue
                 ax.plot(steps.mean(0), mean, label=variant)
-                ax.fill_between(steps.mean(0), mean - std, mean + std, alpha=0.2)
+                ax.fill_between(steps.mean(0), low, high, alpha=0.2)
                 ax.set_xscale("log")
                 ax.set_xlabel("env steps")
                 ax.set_ylabel(label)
@@ -191,6 +248,20 @@ def report(env_ids: list[str], iteration_targets: dict[str, int]) -> None:
                       f"(the first iteration, whose mixture starts from k-means: {first:.2f})",
                       f"- η search: {passes.mean():.1f} backward/forward passes on average (max {passes.max():.0f})",
                       f"- dynamics fit incl. GMM update per condition: median {np.median(fit) * 1e3:.0f} ms", ""]
+    fit_path = OUT / "fit_benchmark.json"
+    if fit_path.exists():
+        fb = json.loads(fit_path.read_text())
+        d = fb["dims"]
+        lines += ["## Dynamics fit, one condition (micro-benchmark)", "",
+                  f"dX = {d['dX']}, dU = {d['dU']}, T = {d['T']}, N = {d['N']} samples, a {d['window']}-trajectory "
+                  f"prior window with {d['components']} components (`--fit-benchmark`; median of 50 calls, one "
+                  "thread, as LQRFLM runs it):", "",
+                  "| step | ms |", "|---|---|",
+                  f"| NIW fit given the prior (per-step MAP + conditioning) | {fb['niw_fit_ms']:.2f} |",
+                  f"| GMM prior evaluation at the samples (all steps) | {fb['prior_eval_ms']:.2f} |",
+                  f"| both (the dynamics fit of an iteration) | {fb['eval_and_fit_ms']:.2f} |",
+                  f"| GMM prior update (2 warm-started EM iterations on ≤ 1000 tuples) | {fb['prior_update_ms']:.1f} |",
+                  "", "Target: the dynamics fit ≤ 5 ms per condition.", ""]
     fig.tight_layout()
     fig.savefig(ROOT / "results" / "insertion.png", dpi=110)
     (ROOT / "results" / "insertion.md").write_text("\n".join(lines) + "\n")
@@ -204,9 +275,13 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     parser.add_argument("--iterations", type=int, default=15, help="iterations per run")
     parser.add_argument("--report", action="store_true", help="only write the tables and the figure")
+    parser.add_argument("--fit-benchmark", action="store_true",
+                        help="time one condition's dynamics fit at dX=26, dU=7, T=100 (results/insertion/fit_benchmark.json)")
     args = parser.parse_args(argv)
     targets = {"gps/Insertion2D-v0": 15, "gps/Insertion3D-v0": 20}
-    if not args.report:
+    if args.fit_benchmark:
+        print(fit_benchmark())
+    elif not args.report:
         for env_id in args.env:
             for variant in args.variants:
                 seeds = args.seeds[:1] if variant == "ilqg_known_model" else args.seeds  # deterministic

@@ -55,7 +55,21 @@ def missing_model_attributes(env: Any) -> list[str]:
     return [name for name in REQUIRED_ANALYTIC if not callable(getattr(env, name, None))]
 
 
-class AnalyticModel:
+class EnvCost:
+    """The model's cost is its env's (under the condition the model was set to)."""
+
+    env: Any
+
+    def cost(self, X: np.ndarray, U: np.ndarray):
+        return self.env.cost(X, U)
+
+    def cost_value(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        if hasattr(self.env, "cost_value"):
+            return self.env.cost_value(X, U)
+        return self.env.cost(X, U)[0]
+
+
+class AnalyticModel(EnvCost):
     """Adapter over an env that implements ``envs.core.AnalyticModelMixin`` (duck-typed).
 
     :param env: an *unwrapped* env instance owned by the model (not the one the agent steps).
@@ -97,11 +111,3 @@ class AnalyticModel:
         fxx, fux, fuu = hess
         return np.concatenate([np.concatenate([fxx, np.swapaxes(fux, -1, -2)], -1), np.concatenate([fux, fuu], -1)],
                               -2)
-
-    def cost(self, X: np.ndarray, U: np.ndarray):
-        return self.env.cost(X, U)
-
-    def cost_value(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        if hasattr(self.env, "cost_value"):
-            return self.env.cost_value(X, U)
-        return self.env.cost(X, U)[0]

@@ -21,10 +21,10 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from gps_agents.known_model.model import ModelError
+from gps_agents.known_model.model import EnvCost, ModelError
 
 
-class MujocoModel:
+class MujocoModel(EnvCost):
     """Adapter over a MuJoCo env (see the module docstring).
 
     :param env: an unwrapped env owned by the model.
@@ -116,11 +116,3 @@ class MujocoModel:
 
     def hessians(self, X: np.ndarray, U: np.ndarray) -> None:
         return None  # MuJoCo gives no second derivatives; "ddp" falls back to iLQR terms
-
-    def cost(self, X: np.ndarray, U: np.ndarray):
-        return self.env.cost(X, U)
-
-    def cost_value(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        if hasattr(self.env, "cost_value"):
-            return self.env.cost_value(X, U)
-        return self.env.cost(X, U)[0]
