@@ -35,7 +35,10 @@ OUT = ROOT / "results" / "insertion"
 
 #: variant -> (agent class, constructor kwargs); num_samples is per condition per iteration
 VARIANTS = {
-    "lqr_flm_prior": (LQRFLM, {"num_samples": 5}),
+    "lqr_flm_prior": (LQRFLM, {"num_samples": 5}),  # the defaults: one incremental EM iteration per update
+    "lqr_flm_prior_em2": (LQRFLM, {"num_samples": 5, "prior_em_iterations": 2}),
+    # the original's prior: EM to convergence (at most 100 iterations) on every tuple of the window
+    "lqr_flm_prior_full_em": (LQRFLM, {"num_samples": 5, "prior_em_iterations": 100, "prior_max_points": None}),
     # plain regression, well posed: N > dX + dU (2-D: 21, 3-D: 33)
     "lqr_flm_no_prior": (LQRFLM, {"dynamics_prior": None}),
     # known model: the first iteration runs the initial (zero) plan, the second the converged plan
@@ -118,7 +121,7 @@ def fit_benchmark(dX: int = 26, dU: int = 7, T: int = 100, N: int = 5, calls: in
             X[:, t + 1] = X[:, t] @ A.T + U[:, t] @ B.T + 0.01 * rng.standard_normal((n, dX))
         return X, U
 
-    prior = GMMPrior(seed=seed, em_iterations=2, max_points=1000)
+    prior = GMMPrior(seed=seed, em_iterations=1, max_points=1000)  # LQRFLM's defaults
     for _ in range(4):  # a full 20-trajectory window, as after four iterations
         prior.update(*trajectories(N))
     X, U = trajectories(N)
@@ -260,7 +263,7 @@ def report(env_ids: list[str], iteration_targets: dict[str, int]) -> None:
                   f"| NIW fit given the prior (per-step MAP + conditioning) | {fb['niw_fit_ms']:.2f} |",
                   f"| GMM prior evaluation at the samples (all steps) | {fb['prior_eval_ms']:.2f} |",
                   f"| both (the dynamics fit of an iteration) | {fb['eval_and_fit_ms']:.2f} |",
-                  f"| GMM prior update (2 warm-started EM iterations on ≤ 1000 tuples) | {fb['prior_update_ms']:.1f} |",
+                  f"| GMM prior update (1 warm-started EM iteration on ≤ 1000 tuples) | {fb['prior_update_ms']:.1f} |",
                   "", "Target: the dynamics fit ≤ 5 ms per condition.", ""]
     fig.tight_layout()
     fig.savefig(ROOT / "results" / "insertion.png", dpi=110)

@@ -80,9 +80,9 @@ class LQRFLM(TrajectoryAlgorithm):
     :param prior_max_samples: trajectories in the prior's window.
     :param prior_strength: pseudo-observations of the prior.
     :param prior_em_iterations: EM iterations per update of the warm-started mixture (see
-        :class:`~gps_agents.dynamics.GMMPrior`). The default (2, incremental EM) keeps an update cheaper than
-        the sampling it follows; 100 runs EM to convergence each time, as the original did (measured on
-        Insertion2D: a few iterations fewer to success, an update 2–7× slower than its sampling).
+        :class:`~gps_agents.dynamics.GMMPrior`). The default (1, incremental EM) keeps an update cheaper than
+        the sampling it follows and was as sample-efficient as 2 on Insertion2D/3D (results/insertion.md);
+        100 with ``prior_max_points=None`` runs EM to convergence on every tuple, as the original did.
     :param prior_max_points: fit the mixture on at most this many of the window's tuples (every k-th; they are
         strongly correlated in time); ``None`` uses all of them, as the original did.
     :param dynamics_regularization: diagonal added before conditioning the joint Gaussian.
@@ -119,7 +119,7 @@ class LQRFLM(TrajectoryAlgorithm):
         prior_min_samples_per_cluster: int = 40,
         prior_max_samples: int = 20,
         prior_strength: float = 1.0,
-        prior_em_iterations: int = 2,
+        prior_em_iterations: int = 1,
         prior_max_points: int | None = 1000,
         dynamics_regularization: float = 1e-6,
         initial_eta: float = 1.0,

@@ -14,7 +14,7 @@ default: &lqr-flm-defaults
   init_var: 1.0
   dynamics_prior: gmm
   prior_max_samples: 20
-  prior_em_iterations: 2
+  prior_em_iterations: 1
   prior_max_points: 1000
 
 # Planar 3-link arm, peg into a slot: every condition inserts within ~5-8 iterations (results/insertion.md).
