@@ -105,6 +105,7 @@ class MujocoTrajectoryEnv(TrajectoryEnv):
     def _set_condition(self, kind: str, index: int) -> np.ndarray:
         qpos, qvel = self._configure_condition(kind, index)
         mujoco.mj_resetData(self.model, self.data)
+        self._warnings_after_step = self._warning_count()
         self.data.qpos[:] = qpos
         self.data.qvel[:] = qvel
         return self.state_from_data(self.model, self.data)
@@ -119,7 +120,7 @@ class MujocoTrajectoryEnv(TrajectoryEnv):
         return self._warnings_after_step > self._warnings_before_step
 
     def _next_state(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        self._warnings_before_step = self._warning_count()
+        self._warnings_before_step = self._warnings_after_step  # the count after the last step (or reset)
         nv = self.model.nv
         self.data.qpos[:] = x[:nv]
         self.data.qvel[:] = x[nv:2 * nv]
