@@ -187,8 +187,10 @@ def report(env_ids: list[str], iteration_targets: dict[str, int]) -> None:
     lines += [f"python scripts/bench_insertion.py --env {e} --seeds 0 1 2 3 4 --iterations {iteration_targets[e]}"
               for e in env_ids]
     lines += ["python scripts/bench_insertion.py --report", "```", "",
-              f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}; one "
-              "process, runs in sequence. 'Success' is the deterministic (noise-free) controller of every training "
+              f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, 2 cores "
+              "shared with other jobs (niced) during the runs, so absolute times are high; the update/sampling "
+              "ratios compare two phases of the same process. One process, runs in sequence. 'Success' is the "
+              "deterministic (noise-free) controller of every training "
               "condition inserting the peg (the env's `is_success`), evaluated after each iteration; the sample "
               "columns are the noisy training episodes.", ""]
     fig, axes = plt.subplots(2, len(env_ids), figsize=(6 * len(env_ids), 7), squeeze=False)
@@ -245,6 +247,13 @@ def report(env_ids: list[str], iteration_targets: dict[str, int]) -> None:
             passes = np.array([row["eta_passes"] for row in rows])
             fit = np.array([row["fit_s"] for row in rows]) / len(prior_runs[0][0]["det_success"])
             first = np.median([r[0]["update_s"] / r[0]["sample_s"] for r in prior_runs])
+            medians = []
+            for v in ("lqr_flm_prior", "lqr_flm_prior_em2", "lqr_flm_prior_full_em"):
+                ratios = [row["update_s"] / row["sample_s"] for r in load_runs(env_id, v) for row in r]
+                if ratios:
+                    medians.append(f"{v} {np.median(ratios):.2f}")
+            lines += ["", "Update / sampling time per iteration of each prior variant (median over all iterations "
+                      "of all seeds): " + ", ".join(medians) + "."]
             lines += ["", "Compute of LQR-FLM with the prior (all iterations of all seeds):", "",
                       f"- update / sampling time per iteration: median {np.median(ratio):.2f}, mean {ratio.mean():.2f}, "
                       f"max {ratio.max():.2f}; iterations with ratio ≤ 1: {np.mean(ratio <= 1) * 100:.0f}% "
