@@ -153,16 +153,18 @@ def plot_curves(curves: dict[str, list[Curve]], env_id: str, metric: str, source
     """Draw mean ± std bands of every algorithm on one figure and save it as PNG."""
     output = Path(output)
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
+    lowest = np.inf
     for algo, runs in curves.items():
         grid, mean, std = aggregate(runs)
         (line,) = ax.plot(grid, mean, marker="o" if grid.size < 30 else None, markersize=3,
                           label=f"{algo} ({len(runs)} run{'s' if len(runs) != 1 else ''})")
         ax.fill_between(grid, mean - std, mean + std, color=line.get_color(), alpha=0.25, linewidth=0)
+        lowest = min(lowest, float(np.min(mean)))
     ax.set_xlabel("env steps")
     ax.set_ylabel(f"{SOURCE_LABELS[source]} {Y_LABELS[metric]}")
     if metric == "success":
         ax.set_ylim(-0.05, 1.05)
-    if log_y:
+    if log_y and lowest > 0:  # costs can be negative (log penalties): then a linear axis
         ax.set_yscale("log")
     ax.set_title(title or f"{env_id}: {metric} ({source}), mean ± std over runs")
     ax.grid(alpha=0.3)
