@@ -18,6 +18,8 @@ _ENVS = {
     "gps/DroneRope-v0": ("envs.classic.drone_rope:DroneRopeEnv", 100),
     "gps/Insertion2D-v0": ("envs.insertion.insertion2d:Insertion2DEnv", 100),
     "gps/Insertion3D-v0": ("envs.insertion.insertion3d:Insertion3DEnv", 100),
+    "gps/Hockey-v0": ("envs.hockey.hockey:HockeyEnv", 100),
+    "gps/Swimmer-v0": ("envs.swimmer.swimmer:SwimmerEnv", 100),
 }
 
 ENV_IDS = tuple(_ENVS)
