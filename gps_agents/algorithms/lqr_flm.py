@@ -23,18 +23,14 @@ import torch as th
 from stable_baselines3.common.vec_env import VecEnv
 from threadpoolctl import threadpool_limits
 
-from gps_agents.algorithms.base import TrajectoryAlgorithm
+from gps_agents.algorithms.local_base import LocalControllerAlgorithm
 from gps_agents.cost import QuadraticCost, quadratic_expansion
 from gps_agents.dynamics import GMMPrior, LinearGaussianDynamics, fit_dynamics
 from gps_agents.linear_gaussian import LinearGaussianController, controller_arrays, controller_from_arrays
-from gps_agents.local.init import init_lqr, init_pd
 from gps_agents.local.kl_step import kl_constrained_step
 from gps_agents.lqr import expected_cost, forward_pass
-from gps_agents.noise import exploration_noise
-from gps_agents.sampling import ControllerFn, TrajectorySamples
+from gps_agents.sampling import TrajectorySamples
 from gps_agents.task import private_env_copy
-
-INITS = ("lqr", "pd", "zero")
 
 
 def laplace_cost(controller: LinearGaussianController, dynamics: LinearGaussianDynamics, cost: QuadraticCost) -> float:
@@ -55,7 +51,7 @@ def new_step_multiplier(predicted: float, actual: float, step_mult: float, min_m
     return float(min(max(new_mult * step_mult, min_step_mult), max_step_mult))
 
 
-class LQRFLM(TrajectoryAlgorithm):
+class LQRFLM(LocalControllerAlgorithm):
     """LQR-FLM: local TVLG controllers improved through dynamics fitted from samples.
 
     :param policy: ``"TVLGPolicy"``.
@@ -131,44 +127,30 @@ class LQRFLM(TrajectoryAlgorithm):
         device: th.device | str = "cpu",
         _init_setup_model: bool = True,
     ) -> None:
-        if init not in INITS:
-            raise ValueError(f"Unknown init {init!r}; choose one of {INITS}.")
         if dynamics_prior not in ("gmm", None):
             raise ValueError(f"dynamics_prior must be 'gmm' or None, got {dynamics_prior!r}.")
         if kl_step <= 0:
             raise ValueError(f"kl_step must be positive, got {kl_step}.")
-        self.hyper = {
+        hyper = {
             "kl_step": float(kl_step), "min_step_mult": float(min_step_mult), "max_step_mult": float(max_step_mult),
-            "min_mult": float(min_mult), "max_mult": float(max_mult), "init": init, "init_var": float(init_var),
-            "init_stiffness": float(init_stiffness), "init_stiffness_vel": float(init_stiffness_vel),
-            "init_final_weight": float(init_final_weight), "init_gains": None if init_gains is None else list(init_gains),
-            "smooth_noise": bool(smooth_noise), "smooth_noise_var": float(smooth_noise_var),
-            "dynamics_prior": dynamics_prior, "prior_max_clusters": int(prior_max_clusters),
+            "min_mult": float(min_mult), "max_mult": float(max_mult), "dynamics_prior": dynamics_prior,
+            "prior_max_clusters": int(prior_max_clusters),
             "prior_min_samples_per_cluster": int(prior_min_samples_per_cluster),
             "prior_max_samples": int(prior_max_samples), "prior_strength": float(prior_strength),
             "prior_em_iterations": int(prior_em_iterations), "prior_max_points": prior_max_points,
             "dynamics_regularization": float(dynamics_regularization), "initial_eta": float(initial_eta),
         }
         self._cost_env = None
-        super().__init__(policy, env, num_samples, conditions, None, seed, verbose, tensorboard_log, policy_kwargs,
-                         device, _init_setup_model)
+        super().__init__(policy, env, num_samples, init, init_var, init_stiffness, init_stiffness_vel, init_final_weight,
+                         init_gains, smooth_noise, smooth_noise_var, conditions, None, seed, verbose, tensorboard_log,
+                         policy_kwargs, device, _init_setup_model, hyper)
 
     def _init_kwargs(self) -> dict[str, Any]:
-        base = {k: v for k, v in super()._init_kwargs().items() if k != "horizon"}
-        return {**base, **self.hyper}
+        return {k: v for k, v in super()._init_kwargs().items() if k != "horizon"}  # gps/* envs know theirs
 
     # ------------------------------------------------------------------ setup
-    def _setup_agent(self) -> None:
-        h, task = self.hyper, self.task
-        M, T, dU = task.num_conditions, task.horizon, task.action_dim
-        if h["init"] == "lqr":
-            dt = float(self.env.get_attr("dt", [0])[0]) if self.env is not None else 0.05
-            self.controllers = init_lqr(task.x0, T, dU, dt, h["init_var"], h["init_stiffness"], h["init_stiffness_vel"],
-                                        h["init_final_weight"], h["init_gains"])
-        elif h["init"] == "pd":
-            self.controllers = init_pd(task.x0, T, dU, h["init_var"], h["init_stiffness"], h["init_stiffness_vel"])
-        else:
-            self.controllers = LinearGaussianController.constant(T, task.state_dim, dU, 0.0, h["init_var"], (M,))
+    def _setup_local(self) -> None:
+        h, M = self.hyper, self.task.num_conditions
         self.prev_controllers: LinearGaussianController | None = None
         self.prev_fit: tuple[list[LinearGaussianDynamics], QuadraticCost] | None = None
         self.eta = np.full(M, h["initial_eta"])
@@ -176,7 +158,6 @@ class LQRFLM(TrajectoryAlgorithm):
         self.priors = [self._new_prior(m) for m in range(M)] if h["dynamics_prior"] == "gmm" else None
         if self.priors is not None:
             import sklearn.mixture  # noqa: F401  (import once here, not inside the first update's timing)
-        self.policy.set_controllers(self.controllers, task.x0)
 
     def _new_prior(self, m: int) -> GMMPrior:
         h = self.hyper
@@ -195,23 +176,6 @@ class LQRFLM(TrajectoryAlgorithm):
                 raise TypeError(f"LQRFLM needs the env's cost(X, U) with derivatives; {type(self._cost_env).__name__} "
                                 "has none (give the env a cost, or use a model-free agent).")
         return self._cost_env
-
-    # ------------------------------------------------------------------ sampling
-    def _exploration(self) -> tuple[ControllerFn, np.ndarray]:
-        h, task = self.hyper, self.task
-        noise = exploration_noise(self.rng, (task.num_conditions, self.num_samples, task.horizon, task.action_dim),
-                                  h["smooth_noise"], h["smooth_noise_var"])
-        ctrl = self.controllers
-
-        def act(cond: np.ndarray, t: int, x: np.ndarray, obs: np.ndarray, eps: np.ndarray) -> np.ndarray:
-            return (np.einsum("nij,nj->ni", ctrl.K[cond, t], x) + ctrl.k[cond, t]
-                    + np.einsum("nij,nj->ni", ctrl.chol[cond, t], eps))
-
-        return act, noise
-
-    def _redraw_noise(self, m: int) -> np.ndarray:
-        h, task = self.hyper, self.task
-        return exploration_noise(self.rng, (task.horizon, task.action_dim), h["smooth_noise"], h["smooth_noise_var"])
 
     # ------------------------------------------------------------------ update
     def _update(self, samples: TrajectorySamples) -> dict[str, float]:
@@ -239,8 +203,8 @@ class LQRFLM(TrajectoryAlgorithm):
                                    iteration=self.iteration)
         dual = time.perf_counter()
         self.prev_controllers, self.prev_fit = self.controllers, (dynamics, cost)
-        self.controllers, self.eta = step.controller, step.eta
-        self.policy.set_controllers(self.controllers, task.x0)
+        self.eta = step.eta
+        self._set_controllers(step.controller)
         values.update({
             "train/kl": float(np.mean(step.kl)), "train/kl_target": float(np.mean(epsilon)),
             "train/eta": float(np.mean(step.eta)), "train/step_mult": float(np.mean(self.step_mult)),
@@ -251,12 +215,11 @@ class LQRFLM(TrajectoryAlgorithm):
 
     # ------------------------------------------------------------------ persistence
     def _state_arrays(self) -> dict[str, np.ndarray]:
-        return {**controller_arrays(self.controllers, "ctrl/"), "eta": self.eta, "step_mult": self.step_mult}
+        return {**super()._state_arrays(), "eta": self.eta, "step_mult": self.step_mult}
 
     def _load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
-        self.controllers = controller_from_arrays(arrays, "ctrl/")
+        super()._load_state_arrays(arrays)
         self.eta, self.step_mult = np.array(arrays["eta"]), np.array(arrays["step_mult"])
-        self.policy.set_controllers(self.controllers, self.task.x0)
 
     def _resume_arrays(self) -> dict[str, np.ndarray]:
         arrays: dict[str, np.ndarray] = {}
