@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 #: ``(conditions (n,), t, states (n, dX), observations (n, dO), noise (n, dU)) -> actions (n, dU)``
 ControllerFn = Callable[[np.ndarray, int, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -115,6 +116,28 @@ def collect_samples(algo, controller: ControllerFn, noise: np.ndarray, callback,
     return TrajectorySamples(X, U, obs_all, cost, noise, final_state, success)
 
 
+def vec_step(venv, actions: np.ndarray):
+    """``venv.step(actions)``; on a plain DummyVecEnv the very same steps without its per-step deep copy of
+    the observations and infos (a quarter of the sampling time on the analytic envs). Nothing here keeps an
+    info past the step, and the envs return fresh info dicts, so the copies protect nothing."""
+    if type(venv) is not DummyVecEnv or venv.keys != [None]:
+        return venv.step(actions)
+    n = venv.num_envs
+    obs_out = np.empty_like(venv.buf_obs[None])
+    rewards, dones = np.empty(n, dtype=venv.buf_rews.dtype), np.empty(n, dtype=bool)
+    infos = []
+    for j, env in enumerate(venv.envs):
+        obs, rewards[j], terminated, truncated, info = env.step(actions[j])
+        dones[j] = terminated or truncated
+        info["TimeLimit.truncated"] = truncated and not terminated
+        if dones[j]:  # as DummyVecEnv: keep the last observation, then reset
+            info["terminal_observation"] = obs
+            obs, venv.reset_infos[j] = env.reset()
+        obs_out[j] = obs
+        infos.append(info)
+    return obs_out, rewards, dones, infos
+
+
 def _run_episodes(algo, controller: ControllerFn, noise: np.ndarray, batch: np.ndarray, callback):
     """One lock-step round of whole episodes, sub-env j running job ``batch[j] = (m, i)``."""
     venv, task = algo.env, algo.task
@@ -130,7 +153,7 @@ def _run_episodes(algo, controller: ControllerFn, noise: np.ndarray, batch: np.n
         for t in range(T):
             u = np.clip(controller(cond, t, x, obs, noise[cond, sample, t]), low, high)
             X[:, t], U[:, t], obs_all[:, t] = x, u, obs
-            obs, rewards, dones, infos = venv.step(u.astype(venv.action_space.dtype))
+            obs, rewards, dones, infos = vec_step(venv, u.astype(venv.action_space.dtype))
             algo.num_timesteps += n
             algo._update_info_buffer(infos, dones)
             cost[:, t] = -rewards
