@@ -1,12 +1,15 @@
 """gps-agents: trajectory-centric reinforcement learning as Gymnasium-native, SB3-style agents.
 
-Agents: :class:`ILQG` (known-model iLQR/iLQG/DDP) and :class:`LQRFLM` (LQR with fitted local models).
+Agents: :class:`ILQG` (known-model iLQR/iLQG/DDP), :class:`LQRFLM` (LQR with fitted local models),
+:class:`PI2` (model-free path-integral updates) and :class:`PILQR` (both combined).
 ``ALGOS`` maps the names the scripts use to classes, in the RL Zoo's style.
 """
 
 from gps_agents.algorithms.base import TrajectoryAlgorithm
 from gps_agents.algorithms.ilqg import ILQG
 from gps_agents.algorithms.lqr_flm import LQRFLM
+from gps_agents.algorithms.pi2 import PI2
+from gps_agents.algorithms.pilqr import PILQR
 from gps_agents.linear_gaussian import LinearGaussianController
 from gps_agents.policies import TVLGPolicy
 
@@ -15,6 +18,9 @@ __version__ = "0.1.0"
 ALGOS: dict[str, type[TrajectoryAlgorithm]] = {
     "ilqg": ILQG,
     "lqr_flm": LQRFLM,
+    "pi2": PI2,
+    "pilqr": PILQR,
 }
 
-__all__ = ["ALGOS", "ILQG", "LQRFLM", "LinearGaussianController", "TVLGPolicy", "TrajectoryAlgorithm", "__version__"]
+__all__ = ["ALGOS", "ILQG", "LQRFLM", "PI2", "PILQR", "LinearGaussianController", "TVLGPolicy", "TrajectoryAlgorithm",
+           "__version__"]

@@ -141,3 +141,8 @@ def controller_arrays(controller: LinearGaussianController, prefix: str = "") ->
 def controller_from_arrays(arrays: dict[str, np.ndarray], prefix: str = "") -> LinearGaussianController:
     """The inverse of :func:`controller_arrays`."""
     return LinearGaussianController(*(np.array(arrays[f"{prefix}{name}"]) for name in CONTROLLER_FIELDS))
+
+
+def stack_controllers(controllers: list[LinearGaussianController]) -> LinearGaussianController:
+    """Controllers of several conditions stacked on a new leading axis."""
+    return LinearGaussianController(*(np.stack([getattr(c, name) for c in controllers]) for name in CONTROLLER_FIELDS))

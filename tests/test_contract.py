@@ -21,6 +21,8 @@ from gps_agents.evaluation import condition_vec_env
 AGENT_CASES = {
     "ilqg": ("gps/DoubleIntegrator-v0", {"max_iter": 30}, 2 * 4 * 100),
     "lqr_flm": ("gps/DoubleIntegrator-v0", {"num_samples": 2}, 2 * 4 * 2 * 100),
+    "pi2": ("gps/DoubleIntegrator-v0", {"num_samples": 3}, 2 * 4 * 3 * 100),
+    "pilqr": ("gps/DoubleIntegrator-v0", {"num_samples": 3}, 2 * 4 * 3 * 100),
 }
 
 

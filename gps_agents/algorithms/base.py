@@ -100,6 +100,7 @@ class TrajectoryAlgorithm(BaseAlgorithm):
         self.dropped_samples = 0
         self.task: TaskInfo | None = None
         self._last_samples: TrajectorySamples | None = None
+        self.last_update_info: dict[str, float] = {}  #: what the last update logged (``train/*``, ``time/*``)
         self._checkpoint: tuple[Any, int] | None = None
         if _init_setup_model:
             self._setup_model()
@@ -202,6 +203,7 @@ class TrajectoryAlgorithm(BaseAlgorithm):
         values = self._update(samples)
         self.iteration += 1
         self._last_samples = samples
+        self.last_update_info = dict(values)
         self._record(samples, values, sampled - started, time.perf_counter() - sampled)
         if self._checkpoint is not None and self.iteration % self._checkpoint[1] == 0:
             self.save_checkpoint(self._checkpoint[0])

@@ -186,12 +186,7 @@ class LQRFLM(LocalControllerAlgorithm):
     def _update_single_threaded(self, samples: TrajectorySamples) -> dict[str, float]:
         h, task = self.hyper, self.task
         started = time.perf_counter()
-        costs = []
-        for m, condition in enumerate(task.conditions):
-            self.cost_env.initial_state(condition)
-            costs.append(quadratic_expansion(self.cost_env.cost(samples.X[m], samples.U[m]), samples.X[m],
-                                             samples.U[m]))
-        cost = QuadraticCost(*(np.stack(parts) for parts in zip(*costs, strict=True)))
+        cost = self._quadratic_cost(samples)
         expanded = time.perf_counter()
         dynamics = [self._fit(m, samples) for m in range(task.num_conditions)]
         fitted = time.perf_counter()
@@ -244,6 +239,15 @@ class LQRFLM(LocalControllerAlgorithm):
             prior.load_state_arrays({k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)})
 
     # ------------------------------------------------------------------ fits
+    def _quadratic_cost(self, samples: TrajectorySamples) -> QuadraticCost:
+        """The env's cost expanded to a quadratic around each condition's samples, stacked ``(M, T, ...)``."""
+        costs = []
+        for m, condition in enumerate(self.task.conditions):
+            self.cost_env.initial_state(condition)
+            costs.append(quadratic_expansion(self.cost_env.cost(samples.X[m], samples.U[m]), samples.X[m],
+                                             samples.U[m]))
+        return QuadraticCost(*(np.stack(parts) for parts in zip(*costs, strict=True)))
+
     def _fit(self, m: int, samples: TrajectorySamples) -> LinearGaussianDynamics:
         X, U = samples.X[m], samples.U[m]
         reg = self.hyper["dynamics_regularization"]
