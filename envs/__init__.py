@@ -16,6 +16,7 @@ _ENVS = {
     "gps/CartPole-v0": ("envs.classic.cartpole:CartPoleEnv", 100),
     "gps/DoubleIntegrator-v0": ("envs.classic.double_integrator:DoubleIntegratorEnv", 100),
     "gps/DroneRope-v0": ("envs.classic.drone_rope:DroneRopeEnv", 100),
+    "gps/PointMassWall-v0": ("envs.classic.point_mass_wall:PointMassWallEnv", 100),
     "gps/Insertion2D-v0": ("envs.insertion.insertion2d:Insertion2DEnv", 100),
     "gps/Insertion3D-v0": ("envs.insertion.insertion3d:Insertion3DEnv", 100),
     "gps/Hockey-v0": ("envs.hockey.hockey:HockeyEnv", 100),

@@ -38,7 +38,8 @@ class PerStepKLResult:
     eta: np.ndarray  #: dual variables ``(M, T)``
     kl: np.ndarray  #: per-step KL achieved ``(M, T)``
     passes: np.ndarray  #: backward/forward passes used ``(M,)``
-    converged: np.ndarray  #: every step within tolerance (or inactive) ``(M,)``
+    converged: np.ndarray  #: every step within tolerance (or inactive) ``(M,)``; where not, the result is the
+    #: boldest iterate of the search that kept every KL_t ≤ (1 + tol) ε_t (at worst the anchor itself)
 
 
 def per_step_backward(F: np.ndarray, f: np.ndarray, C: np.ndarray, c: np.ndarray, anchor: LinearGaussianController,
@@ -114,7 +115,13 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
                 raise PDSearchError(f"Condition {m}{where}: no positive-definite per-step LQR solution at step {t} "
                                     f"even for η = {max_eta:g}; check the cost and the fitted dynamics for NaN/Inf.")
         marginals = forward_pass(new, F, f, D, x0_mean, x0_cov)
-        return new, eta, trajectory_kl(new, prev, marginals)
+        kl = trajectory_kl(new, prev, marginals)
+        # remember each condition's boldest iterate that keeps every step within its bound
+        feasible = np.all(kl <= (1 + tol) * epsilon, axis=1) & (kl.sum(1) > safe_kl)
+        for name in ("K", "k", "cov", "chol", "precision"):
+            getattr(safe, name)[feasible] = getattr(new, name)[feasible]
+        safe_kl[feasible], safe_eta[feasible] = kl[feasible].sum(1), eta[feasible]
+        return new, eta, kl
 
     def status(eta, kl):
         con = kl - epsilon
@@ -122,6 +129,7 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
         inactive = (con < 0) & (eta <= min_eta * (1 + 1e-12))
         return con, ok | inactive
 
+    safe, safe_kl, safe_eta = prev.copy(), np.zeros(M), eta.copy()  # the anchor itself is always feasible
     new, eta, kl = evaluate(eta)
     con, ok = status(eta, kl)
     for _ in range(bisection_rounds):
@@ -138,7 +146,18 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
     if not ok.all():
         new, eta, kl, con, ok = _adam_refine(evaluate, status, new, eta, kl, con, ok, epsilon, min_eta, max_eta,
                                              adam_steps, adam_lr)
-    return PerStepKLResult(new, eta, kl, passes, ok.all(axis=1))
+    converged = ok.all(axis=1)
+    if not converged.all():
+        # an unconverged search can end far outside the bounds (on a fitted model whose closed loop is unstable,
+        # the state marginals and with them KL_t explode: 1.7e8 nats on Insertion2D): take the boldest
+        # feasible iterate seen instead, or the anchor, and let the next iteration try again
+        bad = ~converged
+        for name in ("K", "k", "cov", "chol", "precision"):
+            getattr(new, name)[bad] = getattr(safe, name)[bad]
+        eta[bad] = safe_eta[bad]
+        kl[bad] = trajectory_kl(new[bad], prev[bad], forward_pass(new[bad], F[bad], f[bad], D[bad], x0_mean[bad],
+                                                                    x0_cov[bad]))
+    return PerStepKLResult(new, eta, kl, passes, converged)
 
 
 def _adam_refine(evaluate, status, new, eta, kl, con, ok, epsilon, min_eta, max_eta, steps, lr):

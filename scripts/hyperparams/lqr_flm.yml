@@ -35,3 +35,9 @@ gps/DoubleIntegrator-v0:
 gps/DroneRope-v0:
   <<: *lqr-flm-defaults
   n_timesteps: 20000
+
+# The wall's cost has zero derivatives: LQR-FLM cannot see it (a baseline for PILQR, results/pilqr.md).
+gps/PointMassWall-v0:
+  <<: *lqr-flm-defaults
+  n_timesteps: 40000          # 20 iterations
+  init_var: 4.0               # the same exploration as PI2 and PILQR there

@@ -1,0 +1,201 @@
+"""PILQR against LQR-FLM and PI2: final cost, success and episodes to reach PI2's final cost.
+
+    python scripts/bench_pilqr.py --env gps/PointMassWall-v0 gps/Insertion2D-v0 --seeds 0 1 2 3 4
+    python scripts/bench_pilqr.py --report      # tables and the figure from the runs on disk
+
+Each agent runs with its hyperparameters from ``scripts/hyperparams/<agent>.yml`` (the env's entry; its
+``n_timesteps`` is the budget), as ``scripts/train.py`` would. After every iteration the noise-free
+controllers of all training conditions are evaluated on the env (one episode each, not counted as
+training): *cost* below is their mean episode cost, *success* the share of conditions that succeed.
+*sample success* is the share of that iteration's exploration rollouts that succeed. One CSV per
+(env, agent, seed) under ``results/pilqr/``; finished runs are skipped, so an interrupted benchmark resumes.
+
+Report (``results/pilqr.md``, ``results/pilqr.png``), mean ± std over seeds:
+* final cost: each seed's cost averaged over its last 3 iterations;
+* episodes to PI2's final cost: on the seed-mean curve, the first iteration whose cost is at or below the
+  mean of PI2's final costs (episodes per condition), for PILQR and for PI2 itself; their ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from common import algos, load_hyperparams
+
+import envs  # noqa: F401  (registers gps/*)
+from gps_agents.evaluation import evaluate_conditions
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "results" / "pilqr"
+AGENTS = ("lqr_flm", "pilqr", "pi2")
+FIELDS = ["iteration", "env_steps", "episodes_per_condition", "cost", "success", "per_condition_success",
+          "sample_cost", "sample_success", "sample_s", "update_s", "residual_ratio", "kl", "step_mult"]
+FINAL_WINDOW = 3
+
+
+def run_path(env_id: str, agent: str, seed: int) -> Path:
+    return OUT / env_id.replace("/", "-") / f"{agent}_seed{seed}.csv"
+
+
+def run(env_id: str, agent_name: str, seed: int) -> Path:
+    """Train one agent on its YAML budget, evaluating the noise-free controllers after every iteration."""
+    path = run_path(env_id, agent_name, seed)
+    if path.exists():
+        print(f"skip {path.relative_to(ROOT)} (done)")
+        return path
+    hyperparams, source = load_hyperparams(agent_name, env_id)
+    budget = hyperparams.pop("n_timesteps")
+    env_kwargs = hyperparams.pop("env_kwargs", None) or {}
+    agent = algos()[agent_name](env=gym.make(env_id, **env_kwargs), seed=seed, **hyperparams)
+    from stable_baselines3.common.logger import configure
+
+    agent.set_logger(configure(None, []))
+    M, N, T = agent.task.num_conditions, agent.num_samples, agent.task.horizon
+    iterations = max(1, budget // (M * N * T))
+    print(f"{env_id} {agent_name} seed {seed}: {iterations} iterations of {N} samples ({source})", flush=True)
+    rows = []
+    started = time.time()
+    for it in range(1, iterations + 1):
+        agent.learn(M * N * T, reset_num_timesteps=False, log_interval=0)
+        v = {**agent.logger.name_to_value, **agent.last_update_info}
+        ev = evaluate_conditions(agent, lambda: gym.make(env_id, **env_kwargs), list(range(M)))
+        samples = agent.last_samples
+        rows.append({
+            "iteration": it, "env_steps": agent.num_timesteps, "episodes_per_condition": it * N,
+            "cost": ev["cost_mean"], "success": float(np.mean(ev["per_condition_success"])),
+            "per_condition_success": json.dumps(ev["per_condition_success"]),
+            "sample_cost": float(samples.total_cost().mean()), "sample_success": float(np.nanmean(samples.success)),
+            "sample_s": v.get("time/sample_s"), "update_s": v.get("time/update_s"),
+            "residual_ratio": v.get("train/residual_ratio"), "kl": v.get("train/kl"), "step_mult": v.get("train/step_mult"),
+        })
+        r = rows[-1]
+        print(f"  it {it:3d}: cost {r['cost']:9.3f} success {r['success']:.2f} sample success {r['sample_success']:.2f} "
+              f"update {r['update_s']:.2f}s sample {r['sample_s']:.2f}s", flush=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+    tmp.replace(path)
+    print(f"wrote {path.relative_to(ROOT)} ({time.time() - started:.0f} s)", flush=True)
+    return path
+
+
+# ----------------------------------------------------------------------------- report
+def load_runs(env_id: str, agent: str) -> list[list[dict]]:
+    runs = []
+    for path in sorted((OUT / env_id.replace("/", "-")).glob(f"{agent}_seed*.csv")):
+        with open(path) as fh:
+            runs.append([{k: (json.loads(v) if k == "per_condition_success" else float(v) if v not in ("", "None")
+                              else np.nan) for k, v in row.items()} for row in csv.DictReader(fh)])
+    return runs
+
+
+def curve(runs: list[list[dict]], key: str) -> tuple[np.ndarray, np.ndarray]:
+    """Episodes per condition and the per-seed values ``(seeds, iterations)`` (runs cut to the shortest)."""
+    n = min(len(r) for r in runs)
+    episodes = np.array([row["episodes_per_condition"] for row in runs[0][:n]])
+    return episodes, np.array([[row[key] for row in r[:n]] for r in runs])
+
+
+def final(values: np.ndarray) -> np.ndarray:
+    """Each seed's value averaged over its last iterations."""
+    return values[:, -FINAL_WINDOW:].mean(axis=1)
+
+
+def episodes_to_reach(episodes: np.ndarray, mean_curve: np.ndarray, target: float) -> float:
+    hit = np.flatnonzero(mean_curve <= target)
+    return float(episodes[hit[0]]) if hit.size else np.inf
+
+
+def mean_std(values) -> str:
+    values = np.asarray(values, dtype=float)
+    return f"{values.mean():.3g} ± {values.std():.2g}"
+
+
+def report(env_ids: list[str]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    present = [e for e in env_ids if all(load_runs(e, a) for a in AGENTS)]
+    lines = ["# PILQR vs LQR-FLM vs PI2", "", "Made by `scripts/bench_pilqr.py` (see its docstring for the method):", "",
+             "```", ".venv/bin/python scripts/bench_pilqr.py --env " + " ".join(present) + " --seeds 0 1 2 3 4",
+             ".venv/bin/python scripts/bench_pilqr.py --report", "```", "",
+             "Hyperparameters: `scripts/hyperparams/{lqr_flm,pilqr,pi2}.yml` (each env's entry). *cost*: the noise-free "
+             "controllers' mean episode cost over the training conditions; *success*: share of training conditions "
+             "whose noise-free controller succeeds; *rollout success*: share of the last iteration's exploration "
+             "rollouts that succeed. Mean ± std over seeds.", "",
+             "| env | agent | seeds | episodes/cond | final cost | final success | rollout success (last it.) | "
+             "episodes/cond to PI2's final cost |", "|---|---|---|---|---|---|---|---|"]
+    targets = []
+    fig, axes = plt.subplots(2, max(1, len(present)), figsize=(5 * max(1, len(present)), 7), squeeze=False)
+    for col, env_id in enumerate(present):
+        runs = {a: load_runs(env_id, a) for a in AGENTS}
+        pi2_final = final(curve(runs["pi2"], "cost")[1])
+        target = float(pi2_final.mean())
+        reach = {}
+        finals = {}
+        for agent in AGENTS:
+            episodes, cost = curve(runs[agent], "cost")
+            _, success = curve(runs[agent], "success")
+            _, rollout = curve(runs[agent], "sample_success")
+            finals[agent] = final(cost)
+            reach[agent] = episodes_to_reach(episodes, cost.mean(0), target)
+            reach_text = "never" if not np.isfinite(reach[agent]) else f"{reach[agent]:.0f}"
+            lines.append(f"| {env_id} | {agent} | {len(runs[agent])} | {episodes[-1]:.0f} | {mean_std(finals[agent])} | "
+                         f"{mean_std(final(success))} | {mean_std(rollout[:, -1])} | {reach_text} |")
+            for row, (values, label) in enumerate(((cost, "cost"), (success, "success (noise-free, share of conditions)"))):
+                ax = axes[row, col]
+                m, s = values.mean(0), values.std(0)
+                ax.plot(episodes, m, label=agent)
+                ax.fill_between(episodes, m - s, m + s, alpha=0.2)
+                ax.set_xscale("log")
+                ax.set_xlabel("episodes per condition")
+                ax.set_ylabel(label)
+                if row == 0:
+                    ax.set_title(env_id)
+                    ax.axhline(target, color="gray", lw=0.8, ls="--")
+        ratio = reach["pi2"] / reach["pilqr"] if np.isfinite(reach["pilqr"]) and reach["pilqr"] > 0 else 0.0
+        targets.append((env_id, finals, reach, ratio, target))
+    axes[0, 0].legend()
+    fig.tight_layout()
+    fig.savefig(ROOT / "results" / "pilqr.png", dpi=110)
+    lines += ["", "## Targets", "", "| env | PILQR final cost ≤ LQR-FLM's | PILQR reaches PI2's final cost with ≥ 5× fewer "
+              "episodes |", "|---|---|---|"]
+    for env_id, finals, reach, ratio, target in targets:
+        better = finals["pilqr"].mean() <= finals["lqr_flm"].mean()
+        lines.append(f"| {env_id} | {'**met**' if better else '**not met**'}: {finals['pilqr'].mean():.4g} vs "
+                     f"{finals['lqr_flm'].mean():.4g} | {'**met**' if ratio >= 5 else '**not met**'}: target {target:.4g}; "
+                     f"PI2 {reach['pi2']:.0f}, PILQR {reach['pilqr']:.0f} episodes/cond → {ratio:.1f}× |")
+    (ROOT / "results" / "pilqr.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", nargs="+", default=["gps/PointMassWall-v0", "gps/Insertion2D-v0"], help="env ids")
+    parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=list(AGENTS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--report", action="store_true", help="only write the tables and the figure")
+    args = parser.parse_args(argv)
+    if not args.report:
+        for env_id in args.env:
+            for seed in args.seeds:
+                for agent in args.agents:
+                    run(env_id, agent, seed)
+    report(args.env)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

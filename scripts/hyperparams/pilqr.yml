@@ -1,0 +1,38 @@
+# Hyperparameters of PILQR (gps_agents.PILQR), RL-Zoo style: one entry per env id, `default` for the rest.
+#
+# Script keys: n_timesteps (env steps; -n overrides it), env_kwargs (gym.make kwargs).
+# Every other key is a constructor argument of PILQR (see `python -c "import gps_agents; help(gps_agents.PILQR)"`).
+# One iteration runs num_samples episodes from each training condition, i.e. 4 · num_samples · 100 env steps
+# on the 4-condition, T = 100 envs. The defaults are the original's ALG_PILQR / TRAJ_OPT_PILQR: 20 samples,
+# kl_step 0.4 → 0.2 over the horizon, step multipliers within [0.01 → 0.5, 10 → 5], the res_percent rule
+# (0.05 / 0.2), PI2 with kl_threshold 1 and unsmoothed noise.
+
+default: &pilqr-defaults
+  n_timesteps: 160000         # 20 iterations of 20 samples × 4 conditions × 100 steps
+  num_samples: 20
+  kl_step: [0.4, 0.2]
+  min_step_mult: [0.01, 0.5]
+  max_step_mult: [10.0, 5.0]
+  step_rule: res_percent
+  res_ratio_dec: 0.2
+  res_ratio_inc: 0.05
+  kl_threshold: 1.0
+  covariance_damping: 2.0
+  init: lqr
+  init_var: 1.0
+  smooth_noise: false
+
+# A smaller LQR step than the default keeps the exploration that finds the wall's gap: the LQR part cannot
+# see the wall, and a bold first step (30 nats) collapses the covariance onto the straight path.
+gps/PointMassWall-v0:
+  <<: *pilqr-defaults
+  init_var: 4.0
+  kl_step: [0.1, 0.05]
+
+gps/Insertion2D-v0:
+  <<: *pilqr-defaults
+
+gps/DoubleIntegrator-v0:
+  <<: *pilqr-defaults
+  n_timesteps: 80000
+  num_samples: 10
