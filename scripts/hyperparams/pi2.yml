@@ -28,4 +28,4 @@ gps/PointMassWall-v0:
 
 gps/Insertion2D-v0:
   <<: *pi2-defaults
-  n_timesteps: 800000         # 100 iterations
+  n_timesteps: 400000         # 50 iterations (1000 episodes per condition)
