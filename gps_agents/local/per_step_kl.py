@@ -43,7 +43,8 @@ class PerStepKLResult:
 
 
 def per_step_backward(F: np.ndarray, f: np.ndarray, C: np.ndarray, c: np.ndarray, anchor: LinearGaussianController,
-                      eta: np.ndarray) -> tuple[LinearGaussianController, np.ndarray]:
+                      eta: np.ndarray, log_quadratic: tuple[np.ndarray, np.ndarray] | None = None
+                      ) -> tuple[LinearGaussianController, np.ndarray]:
     """The backward pass of the per-step Lagrangian at η, batched over a leading axis.
 
     :param F: dynamics ``(M, T, dX, n)``.
@@ -52,10 +53,11 @@ def per_step_backward(F: np.ndarray, f: np.ndarray, C: np.ndarray, c: np.ndarray
     :param c: cost gradients ``(M, T, n)``.
     :param anchor: p̄ ``(M, T, ...)``.
     :param eta: ``(M, T)``.
+    :param log_quadratic: −log p̄ as ``(M, v)`` of :func:`policy_log_quadratic`, when a search has it already.
     :returns: the controllers and each condition's first step (from the end) whose Q̃_uu was not positive
         definite, or -1 (``(M,)``); a failed condition's controller is not valid.
     """
-    M_kl, v_kl, _ = policy_log_quadratic(anchor)
+    M_kl, v_kl = policy_log_quadratic(anchor)[:2] if log_quadratic is None else log_quadratic
     C_tilde = C + eta[..., None, None] * M_kl
     c_tilde = c + eta[..., None] * v_kl
     result = backward_pass(F, f, C_tilde, c_tilde)
@@ -89,6 +91,7 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
     """
     F, f, D, x0_mean, x0_cov = stack_dynamics(dynamics)
     M, T = epsilon.shape
+    log_quadratic = policy_log_quadratic(prev)[:2]  # the same for every η
     epsilon = np.asarray(epsilon, dtype=np.float64)
     eta = np.clip(np.asarray(eta0, dtype=np.float64).copy(), min_eta, max_eta)
     lo, hi = np.full((M, T), min_eta), np.full((M, T), max_eta)
@@ -98,7 +101,7 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
     def evaluate(eta):
         """Backward (with the PD fix) and forward pass at η; returns the controller, η used and KL_t."""
         while True:
-            new, failed_step = per_step_backward(F, f, C, c, prev, eta)
+            new, failed_step = per_step_backward(F, f, C, c, prev, eta, log_quadratic)
             passes[:] += 1
             bad = np.flatnonzero(failed_step >= 0)
             if bad.size == 0:
