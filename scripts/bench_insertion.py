@@ -100,14 +100,21 @@ def run(env_id: str, variant: str, seed: int, iterations: int) -> Path:
 
 
 # ----------------------------------------------------------------------------- dynamics-fit micro-benchmark
-def fit_benchmark(dX: int = 26, dU: int = 7, T: int = 100, N: int = 5, calls: int = 50, seed: int = 0) -> dict:
-    """Median times of one condition's dynamics fit at the 3-D insertion's sizes (single-threaded, as in
-    LQRFLM): the GMM prior's per-step evaluation, the NIW fit given it, and the prior's EM update."""
+def fit_benchmark(dX: int = 26, dU: int = 7, T: int = 100, N: int = 5, calls: int = 200, seed: int = 0) -> dict:
+    """Median times of one condition's dynamics fit at the 3-D insertion's sizes, single-threaded as in LQRFLM.
+
+    Each condition has its own GMM prior, and each iteration LQRFLM runs, per condition, the prior's update
+    (EM on the window, which also derives the mixture's evaluation terms) and then the dynamics fit: the
+    prior's evaluation at every step, the per-step NIW MAP regression and conditioning, and the initial state.
+    The fit's phases are timed alone and together (``fit_ms``, the 5 ms target); the update apart.
+    """
     import copy
+    import os
 
     from threadpoolctl import threadpool_limits
 
     from gps_agents.dynamics import GMMPrior, fit_dynamics
+    from gps_agents.dynamics.gmm_prior import mixture_terms
 
     rng = np.random.default_rng(seed)
     A = np.eye(dX) + 0.05 * rng.standard_normal((dX, dX))
@@ -126,25 +133,36 @@ def fit_benchmark(dX: int = 26, dU: int = 7, T: int = 100, N: int = 5, calls: in
         prior.update(*trajectories(N))
     X, U = trajectories(N)
 
-    def median_ms(fn, n):
-        fn()
-        times = []
-        for _ in range(n):
-            started = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - started)
-        return float(np.median(times) * 1e3)
+    def median_ms(fn, n, setup=None):
+        """Medians of n timed calls (after one untimed warm-up call), ``setup`` untimed before each: wall-clock
+        ms and this thread's CPU ms (which excludes the time other jobs on the shared cores take)."""
+        wall, cpu = [], []
+        for i in range(n + 1):
+            arg = setup() if setup else None
+            started, started_cpu = time.perf_counter(), time.thread_time()
+            fn(arg)
+            if i:
+                wall.append(time.perf_counter() - started)
+                cpu.append(time.thread_time() - started_cpu)
+        return [float(np.median(wall) * 1e3), float(np.median(cpu) * 1e3)]
 
+    def iteration_fit(_):  # LQRFLM._fit after prior.update
+        return fit_dynamics(X, U, prior.eval(X, U), 1e-6, x0_prior=prior.initial_state())
+
+    load_before = os.getloadavg()
     with threadpool_limits(limits=1):
         niw, x0 = prior.eval(X, U), prior.initial_state()
         result = {
             "dims": {"dX": dX, "dU": dU, "T": T, "N": N, "window": len(prior.X), "components": prior.gmm.n_components},
-            "prior_eval_ms": median_ms(lambda: prior.eval(X, U), calls),
-            "niw_fit_ms": median_ms(lambda: fit_dynamics(X, U, niw, 1e-6, x0_prior=x0), calls),
-            "eval_and_fit_ms": median_ms(lambda: fit_dynamics(X, U, prior.eval(X, U), 1e-6,
-                                                              x0_prior=prior.initial_state()), calls),
-            "prior_update_ms": median_ms(lambda: copy.deepcopy(prior).update(X, U), 10),
+            "calls": calls,
+            "prior_eval_ms": median_ms(lambda _: prior.eval(X, U), calls),
+            "niw_fit_ms": median_ms(lambda _: fit_dynamics(X, U, niw, 1e-6, x0_prior=x0), calls),
+            "fit_ms": median_ms(iteration_fit, calls),
+            "mixture_terms_ms": median_ms(lambda _: mixture_terms(prior.gmm), calls),
+            # on copies made untimed: the update changes the window and the mixture
+            "prior_update_ms": median_ms(lambda p: p.update(X, U), 20, lambda: copy.deepcopy(prior)),
         }
+    result["load_average"] = [round(v, 2) for v in (*load_before, *os.getloadavg())]
     (OUT / "fit_benchmark.json").write_text(json.dumps(result, indent=1))
     return result
 
@@ -266,14 +284,26 @@ def report(env_ids: list[str], iteration_targets: dict[str, int]) -> None:
         d = fb["dims"]
         lines += ["## Dynamics fit, one condition (micro-benchmark)", "",
                   f"dX = {d['dX']}, dU = {d['dU']}, T = {d['T']}, N = {d['N']} samples, a {d['window']}-trajectory "
-                  f"prior window with {d['components']} components (`--fit-benchmark`; median of 50 calls, one "
-                  "thread, as LQRFLM runs it):", "",
-                  "| step | ms |", "|---|---|",
-                  f"| NIW fit given the prior (per-step MAP + conditioning) | {fb['niw_fit_ms']:.2f} |",
-                  f"| GMM prior evaluation at the samples (all steps) | {fb['prior_eval_ms']:.2f} |",
-                  f"| both (the dynamics fit of an iteration) | {fb['eval_and_fit_ms']:.2f} |",
-                  f"| GMM prior update (1 warm-started EM iteration on ≤ 1000 tuples) | {fb['prior_update_ms']:.1f} |",
-                  "", "Target: the dynamics fit ≤ 5 ms per condition.", ""]
+                  f"prior window with {d['components']} components (`python scripts/bench_insertion.py "
+                  f"--fit-benchmark`, run with `nice -n 19`; median of {fb['calls']} calls, one thread, as LQRFLM "
+                  f"runs it; load average {fb['load_average'][0]:.2f} before, {fb['load_average'][3]:.2f} after, on "
+                  "2 shared cores). Each condition has its own prior: per iteration and condition LQRFLM runs the "
+                  "prior's update, then the dynamics fit.", "",
+                  "| step | wall ms | CPU ms |", "|---|---|---|",
+                  "| GMM prior evaluation at the samples (cluster weights and NIW prior at all T−1 steps) | "
+                  f"{fb['prior_eval_ms'][0]:.2f} | {fb['prior_eval_ms'][1]:.2f} |",
+                  "| NIW fit given the prior (per-step MAP regression + conditioning → F_t, f_t, D_t) | "
+                  f"{fb['niw_fit_ms'][0]:.2f} | {fb['niw_fit_ms'][1]:.2f} |",
+                  "| **dynamics fit of a condition per iteration** (evaluation + NIW fit + initial state; the target) "
+                  f"| **{fb['fit_ms'][0]:.2f}** | **{fb['fit_ms'][1]:.2f}** |",
+                  "| GMM prior update (1 warm-started EM iteration on ≤ 1000 tuples, incl. the next row) | "
+                  f"{fb['prior_update_ms'][0]:.1f} | {fb['prior_update_ms'][1]:.1f} |",
+                  "| … of which the mixture's evaluation terms (whitening blocks, packed moments) | "
+                  f"{fb['mixture_terms_ms'][0]:.2f} | {fb['mixture_terms_ms'][1]:.2f} |",
+                  "", "Wall-clock times include the time other jobs on the shared cores take from this one; the CPU "
+                  "times (this thread's) do not. Target: the dynamics fit ≤ 5 ms per condition: "
+                  f"{'met' if fb['fit_ms'][0] <= 5.0 else 'missed'} in wall-clock time, "
+                  f"{'met' if fb['fit_ms'][1] <= 5.0 else 'missed'} in CPU time.", ""]
     fig.tight_layout()
     fig.savefig(ROOT / "results" / "insertion.png", dpi=110)
     (ROOT / "results" / "insertion.md").write_text("\n".join(lines) + "\n")

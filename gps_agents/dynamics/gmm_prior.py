@@ -1,129 +1,17 @@
-"""Time-varying linear-Gaussian dynamics fitted from samples, with a GMM normal-inverse-Wishart prior.
-
-Per step t the joint Gaussian of y_t = [x_t; u_t; x_{t+1}] over the N samples is estimated by its MAP
-under a normal-inverse-Wishart prior (μ0, Φ, m, n0) (Levine & Abbeel 2014; Levine, Finn et al. 2016,
-App. A.3; reference/gps_codebase.md §2.4–2.5):
-
-    Σ = [N Σ̂ + Φ + N m/(N+m) (μ̂ − μ0)(μ̂ − μ0)ᵀ] / (N + n0),    μ = μ̂,
-
-and conditioning gives x_{t+1} ~ N(F_t [x_t; u_t] + f_t, D_t). The prior comes from a Gaussian mixture
-over (x_t, u_t, x_{t+1}) tuples of the last ``max_samples`` trajectories of the condition, fitted with
-scikit-learn's ``GaussianMixture`` (warm-started from the previous iteration's mixture). At each t the
-mixture is collapsed to one Gaussian with cluster weights w_k ∝ Σ_i π_k N(y_i | μ_k, Σ_k) over the
-current samples' tuples at t, and counts as ``strength`` pseudo-observations.
-
-Deliberate fixes of the original (cbfinn/gps), each noted where it happens:
-* the GMM's EM convergence test had a sign error (it never stopped early on negative log-likelihoods):
-  scikit-learn's EM is used instead;
-* the sliding window kept ``max_samples − 1`` trajectories (off by one): it keeps ``max_samples``;
-* the initial-state covariance added the prior's Φ0 unnormalised (≈ dX·strength × too wide): here the
-  initial state gets the same normalised NIW MAP as every other step.
-"""
+"""The sliding-window GMM prior of the dynamics fit (reference/gps_codebase.md §2.5); see :mod:`gps_agents.dynamics`."""
 
 from __future__ import annotations
 
+import itertools
 import warnings
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from gps_agents.linear_gaussian import spd_inverse, symmetrize
-
-
-class FitWarning(UserWarning):
-    """A fit had to fall back (too few samples, a non-positive-definite covariance)."""
-
-
-class FitError(RuntimeError):
-    """A dynamics prior could not be fitted at all."""
-
-
-@dataclass
-class LinearGaussianDynamics:
-    """x_{t+1} ~ N(F_t [x_t; u_t] + f_t, D_t) and x_0 ~ N(x0_mean, x0_cov); F at t = T-1 is zero."""
-
-    F: np.ndarray  #: ``(T, dX, dX + dU)``
-    f: np.ndarray  #: ``(T, dX)``
-    D: np.ndarray  #: ``(T, dX, dX)``
-    x0_mean: np.ndarray  #: ``(dX,)``
-    x0_cov: np.ndarray  #: ``(dX, dX)``
-
-
-class NIWPrior(NamedTuple):
-    """Normal-inverse-Wishart prior per step: mean μ0 ``(K, D)``, scatter Φ ``(K, D, D)``, strengths m, n0."""
-
-    mu0: np.ndarray
-    Phi: np.ndarray
-    m: float
-    n0: float
-
-
-def niw_map_covariance(Y: np.ndarray, prior: NIWPrior | None) -> tuple[np.ndarray, np.ndarray]:
-    """Empirical means and MAP covariances of samples ``Y (N, K, D)`` per index k.
-
-    :return: ``(μ̂ (K, D), Σ (K, D, D))``; without a prior Σ is the empirical (1/N) covariance.
-    """
-    N = Y.shape[0]
-    mean = Y.mean(axis=0)
-    centred = np.ascontiguousarray((Y - mean).transpose(1, 0, 2))  # (K, N, D)
-    scatter = np.swapaxes(centred, 1, 2) @ centred  # Σ_i (y_i − μ̂)(y_i − μ̂)ᵀ, one batched matmul
-    if prior is None:
-        return mean, symmetrize(scatter) / N
-    diff = mean - prior.mu0
-    scatter += prior.Phi
-    scatter += (N * prior.m / (N + prior.m)) * (diff[:, :, None] * diff[:, None, :])
-    scatter /= N + prior.n0
-    return mean, symmetrize(scatter)
-
-
-def condition_gaussian(mean: np.ndarray, cov: np.ndarray, n_in: int, regularization: float):
-    """Linear-Gaussian conditional of the last block on the first ``n_in`` entries, per k.
-
-    :return: ``F (K, d_out, n_in)``, ``f (K, d_out)``, ``D (K, d_out, d_out)``.
-    """
-    S_in = cov[:, :n_in, :n_in] + regularization * np.eye(n_in)
-    S_cross = cov[:, :n_in, n_in:]
-    G = np.linalg.solve(S_in, S_cross)  # S_in⁻¹ S_cross = Fᵀ
-    F = np.swapaxes(G, -1, -2)
-    f = mean[:, n_in:] - (F @ mean[:, :n_in, None])[..., 0]
-    D = symmetrize(cov[:, n_in:, n_in:] - np.swapaxes(S_cross, -1, -2) @ G)  # F S_in Fᵀ = S_crossᵀ S_in⁻¹ S_cross
-    return F, f, D
-
-
-def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: NIWPrior | None = None, regularization: float = 1e-6,
-                 x0_prior: NIWPrior | None = None, initial_state_var: float = 1e-6) -> LinearGaussianDynamics:
-    """Fit TVLG dynamics to N trajectories of one condition.
-
-    :param X: states ``(N, T, dX)``.
-    :param U: actions ``(N, T, dU)``.
-    :param prior: per-step NIW prior over [x_t; u_t; x_{t+1}] for t = 0..T-2 (``None``: plain regression).
-    :param regularization: added to the xu-xu block before conditioning.
-    :param x0_prior: NIW prior of x_0 (one step).
-    :param initial_state_var: floor of the initial-state variance.
-    :raises ValueError: without a prior and with fewer than 2 samples.
-    """
-    N, T, dX = X.shape
-    dU = U.shape[2]
-    if prior is None and N < 2:
-        raise ValueError(f"Plain regression needs at least 2 samples per condition, got {N}; use a prior.")
-    if prior is not None and N < 2:
-        warnings.warn(f"Only {N} sample for this condition: its dynamics fall back on the prior.", FitWarning,
-                      stacklevel=2)
-    if prior is None and N <= dX + dU:
-        warnings.warn(f"{N} samples cannot pin down {dX + dU}-dimensional regressions without a prior; the fit "
-                      "leans on the regularisation only.", FitWarning, stacklevel=2)
-    Y = np.concatenate([X[:, :-1], U[:, :-1], X[:, 1:]], axis=2)  # (N, T-1, 2dX+dU)
-    mean, cov = niw_map_covariance(Y, prior)
-    F = np.zeros((T, dX, dX + dU))
-    f = np.zeros((T, dX))
-    D = np.zeros((T, dX, dX))
-    F[:-1], f[:-1], D[:-1] = condition_gaussian(mean, cov, dX + dU, regularization)
-    x0_mean, x0_cov = niw_map_covariance(X[:, :1], x0_prior)
-    x0_cov = x0_cov[0]
-    x0_cov[np.diag_indices(dX)] = np.maximum(np.diag(x0_cov), initial_state_var)
-    return LinearGaussianDynamics(F, f, D, x0_mean[0], x0_cov)
+from gps_agents.dynamics.fit import FitError, FitWarning, NIWPrior
+from gps_agents.dynamics.kernels import cluster_weights
+from gps_agents.linear_gaussian import spd_inverse
 
 
 def _gaussian_mixture(n_components: int, random_state: int | None, max_iter: int, weights=None, means=None,
@@ -135,6 +23,56 @@ def _gaussian_mixture(n_components: int, random_state: int | None, max_iter: int
     return GaussianMixture(n_components=n_components, covariance_type="full", reg_covar=1e-6, max_iter=max_iter,
                            init_params="k-means++", warm_start=True, random_state=random_state, weights_init=weights,
                            means_init=means, precisions_init=precisions)
+
+
+class _MixtureTerms(NamedTuple):
+    """What :meth:`GMMPrior.eval` needs of a mixture, derived once per mixture (not once per evaluation)."""
+
+    source: tuple  #: the mixture's arrays these were computed from
+    blocks: list  #: ``(rows, W)`` pairs: [1, y][:, :rows] @ W gives a block of every component's whitened residual
+    log_norm: np.ndarray  #: ``(K,)``: log π_k + log det L_k − D/2 log 2π
+    second: np.ndarray  #: ``(K, D (D + 1) / 2)``: Σ_k + μ_k μ_kᵀ (symmetrised), upper triangles packed by row
+
+
+#: column blocks of the whitening: with triangular factors, each block needs only the rows up to its last
+#: column (2/3 of a full matmul's flops for 3 blocks; more blocks cost more calls than they save)
+_WHITENING_BLOCKS = 3
+
+
+def _whitening_blocks(L: np.ndarray, mu: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """Split z_k = (y − μ_k) L_k = [1, y] [[−μ_k L_k], [L_k]] over all components k into column blocks.
+
+    For upper-triangular L_k (scikit-learn's precision Cholesky factors) column j depends on y_0..y_j only, so
+    a block of columns lo..hi-1 multiplies only the first hi + 1 entries of [1, y]; otherwise one full block.
+    """
+    K, D, _ = L.shape
+    offsets = -(mu[:, None, :] @ L)[:, 0]  # (K, D): −μ_k L_k
+    below = np.tril_indices(D, -1)
+    upper = not L[:, below[0], below[1]].any()
+    edges = np.linspace(0, D, _WHITENING_BLOCKS + 1).round().astype(int) if upper else np.array([0, D])
+    blocks = []
+    for lo, hi in itertools.pairwise(edges):
+        rows = int(hi) if upper else D
+        W = np.empty((rows + 1, K, hi - lo))
+        W[0] = offsets[:, lo:hi]
+        W[1:] = L[:, :rows, lo:hi].transpose(1, 0, 2)
+        blocks.append((rows + 1, W.reshape(rows + 1, K * (hi - lo))))
+    return blocks
+
+
+def _parameters(gmm) -> tuple:
+    return gmm.weights_, gmm.means_, gmm.covariances_, gmm.precisions_cholesky_
+
+
+def mixture_terms(gmm) -> _MixtureTerms:
+    """What every evaluation of a fitted ``GaussianMixture`` reuses: whitening blocks, log normalisers, packed
+    second moments (computed once per mixture update, not once per evaluation)."""
+    L, mu, cov = gmm.precisions_cholesky_, gmm.means_, gmm.covariances_
+    D = mu.shape[1]
+    log_norm = np.log(gmm.weights_) + np.log(np.diagonal(L, axis1=1, axis2=2)).sum(-1) - 0.5 * D * np.log(2 * np.pi)
+    i, j = np.triu_indices(D)
+    second = 0.5 * (cov[:, i, j] + cov[:, j, i]) + mu[:, i] * mu[:, j]  # E_k[y yᵀ], symmetrised and packed
+    return _MixtureTerms(_parameters(gmm), _whitening_blocks(L, mu), log_norm, second)
 
 
 class GMMPrior:
@@ -168,6 +106,7 @@ class GMMPrior:
         self.X: np.ndarray | None = None
         self.U: np.ndarray | None = None
         self.gmm = None  # sklearn.mixture.GaussianMixture once fitted
+        self._terms: _MixtureTerms | None = None
         self.n_points = 0
         self.updates = 0
 
@@ -212,6 +151,7 @@ class GMMPrior:
                           f"{self.gmm.reg_covar:g}.", FitWarning, stacklevel=2)
         self.n_points = len(points)
         self.updates += 1
+        self._terms = mixture_terms(self.gmm)  # here, with the mixture, rather than in the first evaluation
 
     def _regrown(self, K: int, points: np.ndarray, seed: int | None):
         """A K-component mixture that starts from the current one instead of a fresh k-means: components
@@ -230,40 +170,55 @@ class GMMPrior:
         precisions = spd_inverse(covariances)  # sklearn checks that they are exactly symmetric
         return _gaussian_mixture(K, seed, self.em_iterations, weights / weights.sum(), means, precisions)
 
-    def _log_joint(self, points: np.ndarray) -> np.ndarray:
-        """log π_k N(y | μ_k, Σ_k) for points ``(P, D)`` → ``(P, K)``."""
+    def _derived(self) -> _MixtureTerms:
+        """The mixture's evaluation terms (:func:`mixture_terms`), derived again only if the mixture changed.
+
+        scikit-learn replaces (never mutates) its parameter arrays on every fit, and loading a state sets new
+        ones, so holding on to the arrays the terms came from and comparing identities detects every change.
+        """
         g = self.gmm
-        P, D = points.shape
-        L = g.precisions_cholesky_  # (K, D, D)
-        K = len(L)
-        # z_k = (y − μ_k) L_k for every component in one matmul: y [L_1 … L_K] − [μ_1 L_1 … μ_K L_K]
-        z = (points @ L.transpose(1, 0, 2).reshape(D, K * D)).reshape(P, K, D)
-        z -= np.einsum("ki,kij->kj", g.means_, L)
-        logdet = np.log(np.diagonal(L, axis1=1, axis2=2)).sum(-1)
-        maha = np.einsum("pkd,pkd->pk", z, z)
-        return np.log(g.weights_) + logdet - 0.5 * (maha + D * np.log(2 * np.pi))
+        if self._terms is None or not all(a is b for a, b in zip(self._terms.source, _parameters(g), strict=True)):
+            self._terms = mixture_terms(g)
+        return self._terms
+
+    def _log_joint(self, points: np.ndarray) -> np.ndarray:
+        """log π_k N(y | μ_k, Σ_k) for points ``(P, D + 1)`` whose first column is 1 → ``(P, K)``."""
+        terms = self._derived()
+        P, K = len(points), len(terms.log_norm)
+        maha = np.zeros((P, K))
+        for rows, W in terms.blocks:
+            z = (points[:, :rows] @ W).reshape(P, K, -1)
+            maha += np.einsum("pkd,pkd->pk", z, z)
+        return terms.log_norm - 0.5 * maha
 
     def _collapse(self, log_joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per-row mixture moments with weights w ∝ Σ_i exp(log_joint[i]): ``log_joint (R, P, K)``."""
-        log_w = np.logaddexp.reduce(log_joint, axis=1)
-        w = np.exp(log_w - log_w.max(axis=1, keepdims=True))
-        w /= w.sum(axis=1, keepdims=True)
-        mu, cov = self.gmm.means_, self.gmm.covariances_
-        mu0 = w @ mu
-        second = np.einsum("rk,kij->rij", w, cov + np.einsum("ki,kj->kij", mu, mu))
-        return mu0, symmetrize(second - np.einsum("ri,rj->rij", mu0, mu0))
+        """Per-row mixture moments with weights w ∝ Σ_i exp(log_joint[i]), ``log_joint (P, R, K)`` for P points
+        per row: the mean ``(R, D)`` and E[y yᵀ] ``(R, D (D + 1) / 2)``, upper triangles packed by row."""
+        w = np.empty(log_joint.shape[1:])
+        cluster_weights(log_joint, w)
+        return w @ self.gmm.means_, w @ self._derived().second
 
     def eval(self, X: np.ndarray, U: np.ndarray) -> NIWPrior:
-        """The per-step prior (t = 0..T-2) at the current samples ``X (N, T, dX)``, ``U (N, T, dU)``."""
+        """The per-step prior (t = 0..T-2) at the current samples ``X (N, T, dX)``, ``U (N, T, dU)``.
+
+        :param X: states ``(N, T, dX)``.
+        :param U: actions ``(N, T, dU)``.
+        :return: μ0 ``(T-1, D)`` and Φ ``(T-1, D, D)`` over y = [x_t; u_t; x_{t+1}], with m and n0; Φ is held as
+            packed mixture moments until read (:meth:`NIWPrior.from_moments <gps_agents.dynamics.NIWPrior.from_moments>`).
+        """
         if self.gmm is None:
             raise RuntimeError("The GMM prior has no data yet; call update() first.")
-        pts = self.tuples(X, U)  # (N, T-1, D)
-        N, Tm1, D = pts.shape
-        log_joint = self._log_joint(pts.reshape(-1, D)).reshape(N, Tm1, -1).transpose(1, 0, 2)
-        mu0, Phi = self._collapse(log_joint)
+        N, T, dX = X.shape
+        dU = U.shape[2]
+        D = 2 * dX + dU
+        pts = np.empty((N, T - 1, D + 1))  # [1, x_t, u_t, x_{t+1}]: the 1 picks up the components' offsets
+        pts[..., 0] = 1.0
+        pts[..., 1:dX + 1], pts[..., dX + 1:dX + dU + 1], pts[..., dX + dU + 1:] = X[:, :-1], U[:, :-1], X[:, 1:]
+        log_joint = self._log_joint(pts.reshape(-1, D + 1)).reshape(N, T - 1, -1)
+        mu0, second = self._collapse(log_joint)
         n0 = (self.n_points - 2 - D) / self.n_points * self.strength
         m = self.strength
-        return NIWPrior(mu0, Phi * m, m, max(n0, 1e-8))
+        return NIWPrior.from_moments(mu0, second, m, m, max(n0, 1e-8))  # Φ = m · the mixture covariance
 
     def initial_state(self) -> NIWPrior:
         """NIW prior of x_0 from the window's initial states, normalised like every other step."""
@@ -299,3 +254,4 @@ class GMMPrior:
         g.lower_bound_, g.n_iter_, g.converged_ = float(lower_bound), int(n_iter), bool(converged)
         g.n_features_in_ = g.means_.shape[1]
         self.gmm = g
+        self._terms = mixture_terms(g)
