@@ -74,3 +74,12 @@ def test_pi2_rejects_bad_hyperparameters():
         PI2(env=env, kl_threshold=0.0)
     with pytest.raises(ValueError, match="at least 2"):
         PI2(env=env, num_samples=1)
+
+
+def test_pi2_runs_on_a_foreign_env_without_cost_derivatives():
+    # Gymnasium's own pendulum: no conditions, no cost(X, U); conditions are reset seeds, the cost is −reward
+    agent = PI2(env=gym.make("Pendulum-v1"), num_samples=3, conditions=[0, 1], init="zero", seed=0)
+    agent.learn(2 * 2 * 3 * 200)
+    assert agent.task.horizon == 200 and agent.iteration == 2
+    assert agent.last_samples.cost.shape == (2, 3, 200)
+    assert np.all(agent.last_samples.X[0, :, 0] == agent.last_samples.X[0, 0, 0])  # a condition is a fixed start
