@@ -61,7 +61,7 @@ def cartpole_step(x, u, params, out):
 @nb.njit(cache=True)
 def cartpole_jacobians(X, U, params, fx, fu):
     """fx, fu of ``cartpole_step`` for a batch ``X (P, 4)``, ``U (P, 1)`` (the planner's hot path; the
-    vectorised numpy version in ``_acceleration_terms`` gives the same numbers and the Hessians)."""
+    vectorised numpy version in ``_acceleration_terms`` gives the same numbers)."""
     mc, mp, l, g, dt = params[0], params[1], params[2], params[3], params[4]
     for i in range(X.shape[0]):
         s, c = np.sin(X[i, 1]), np.cos(X[i, 1])
@@ -93,6 +93,59 @@ def cartpole_jacobians(X, U, params, fx, fu):
         fx[i, 1, 1] += 1.0
         fx[i, 0, 2] += dt
         fx[i, 1, 3] += dt
+
+
+@nb.njit(cache=True)
+def cartpole_hessians(X, U, params, fxx, fux, fuu):
+    """Second derivatives of :func:`cartpole_step` for states ``X (P, 4)`` and actions ``U (P, 1)``, written into
+    ``fxx (P, 4, 4, 4)``, ``fux (P, 4, 1, 4)``, ``fuu (P, 4, 1, 1)`` (index order [output, input, input]).
+
+    Each acceleration is a quotient a = N/D of z = (θ, θ̇, f) with D = m_c + m_p sin²θ, so
+    a'' = (N'' − a' D'ᵀ − D' a'ᵀ − a D'')/D, where only ∂D/∂θ and ∂²D/∂θ² are non-zero; the position rows
+    of the step get dt² times it, the velocity rows dt. One compiled loop: DDP calls this on every
+    iteration (a numpy version cost 8× more than the rest of a cart-pole iteration's model work)."""
+    mc, mp, l, g, dt = params[0], params[1], params[2], params[3], params[4]
+    a_z = np.empty((2, 3))
+    a_zz = np.empty((2, 3, 3))
+    n_zz = np.empty((2, 3, 3))
+    for i in range(X.shape[0]):
+        s, c = np.sin(X[i, 1]), np.cos(X[i, 1])
+        w, f = X[i, 3], U[i, 0]
+        inv = 1.0 / (mc + mp * s * s)
+        c2 = c * c - s * s  # cos 2θ
+        acc = ((f + mp * s * (l * w * w - g * c)) * inv, ((mc + mp) * g * s - f * c - mp * l * w * w * s * c) / l * inv)
+        d_theta = 2 * mp * s * c  # ∂D/∂θ
+        a_z[0, 0] = (mp * l * w * w * c - mp * g * c2 - acc[0] * d_theta) * inv
+        a_z[0, 1] = 2 * mp * l * w * s * inv
+        a_z[0, 2] = inv
+        a_z[1, 0] = (((mc + mp) * g * c + f * s - mp * l * w * w * c2) / l - acc[1] * d_theta) * inv
+        a_z[1, 1] = -2 * mp * w * s * c * inv
+        a_z[1, 2] = -c / l * inv
+        n_zz[:] = 0.0
+        n_zz[0, 0, 0] = -mp * l * w * w * s + 4 * mp * g * s * c
+        n_zz[0, 0, 1] = n_zz[0, 1, 0] = 2 * mp * l * w * c
+        n_zz[0, 1, 1] = 2 * mp * l * s
+        n_zz[1, 0, 0] = (-(mc + mp) * g * s + f * c + 4 * mp * l * w * w * s * c) / l
+        n_zz[1, 0, 1] = n_zz[1, 1, 0] = -2 * mp * w * c2
+        n_zz[1, 1, 1] = -2 * mp * s * c
+        n_zz[1, 0, 2] = n_zz[1, 2, 0] = s / l
+        for r in range(2):
+            for a in range(3):
+                for b in range(3):
+                    cross = (a_z[r, a] * d_theta if b == 0 else 0.0) + (a_z[r, b] * d_theta if a == 0 else 0.0)
+                    curvature = acc[r] * 2 * mp * c2 if a == 0 and b == 0 else 0.0  # a ∂²D/∂θ²
+                    a_zz[r, a, b] = (n_zz[r, a, b] - cross - curvature) * inv
+        fxx[i] = 0.0
+        fux[i] = 0.0
+        for row in range(4):
+            r, scale = row % 2, (dt * dt if row < 2 else dt)
+            fxx[i, row, 1, 1] = scale * a_zz[r, 0, 0]
+            fxx[i, row, 1, 3] = scale * a_zz[r, 0, 1]
+            fxx[i, row, 3, 1] = scale * a_zz[r, 1, 0]
+            fxx[i, row, 3, 3] = scale * a_zz[r, 1, 1]
+            fux[i, row, 0, 1] = scale * a_zz[r, 2, 0]
+            fux[i, row, 0, 3] = scale * a_zz[r, 2, 1]
+            fuu[i, row, 0, 0] = scale * a_zz[r, 2, 2]
 
 
 class CartPoleEnv(AnalyticModelMixin, TrajectoryEnv):
@@ -145,9 +198,10 @@ class CartPoleEnv(AnalyticModelMixin, TrajectoryEnv):
 
     # ----------------------------------------------------------------- model
     def _acceleration_terms(self, x, u, order: int):
-        """Accelerations a = (p̈, θ̈) and, for order ≥ 1 / 2, their derivatives in z = (θ, θ̇, f).
+        """Accelerations a = (p̈, θ̈) and, for order 1, their derivatives in z = (θ, θ̇, f).
 
-        Returns ``a (..., 2)``, ``a_z (..., 2, 3)`` and ``a_zz (..., 2, 3, 3)`` (only as far as ``order``).
+        Returns ``a (..., 2)`` and ``a_z (..., 2, 3)`` (only as far as ``order``); the second derivatives
+        are in :func:`cartpole_hessians`.
         Each acceleration is a quotient N/D with D = m_c + m_p sin²θ depending on θ only.
         """
         mc, mp, l, g = self.cart_mass, self.pole_mass, self.length, self.gravity
@@ -171,24 +225,7 @@ class CartPoleEnv(AnalyticModelMixin, TrajectoryEnv):
         d_z = np.stack([2 * mp * s * c, zeros, zeros], -1)  # (..., 3)
         inv = 1.0 / den
         acc_z = (n_z - acc[..., :, None] * d_z[..., None, :]) * inv[..., None, None]
-        if order == 1:
-            return acc, acc_z
-        # numerator Hessians in (θ, θ̇, f), shape (..., 2, 3, 3)
-        n_zz = np.zeros((*th.shape, 2, 3, 3))
-        n_zz[..., 0, 0, 0] = -mp * l * w * w * s + 4 * mp * g * s * c
-        n_zz[..., 0, 0, 1] = n_zz[..., 0, 1, 0] = 2 * mp * l * w * c
-        n_zz[..., 0, 1, 1] = 2 * mp * l * s
-        n_zz[..., 1, 0, 0] = (-(mc + mp) * g * s + f * c + 4 * mp * l * w * w * s * c) / l
-        n_zz[..., 1, 0, 1] = n_zz[..., 1, 1, 0] = -2 * mp * w * c2
-        n_zz[..., 1, 1, 1] = -2 * mp * s * c
-        n_zz[..., 1, 0, 2] = n_zz[..., 1, 2, 0] = s / l
-        d_zz = np.zeros((*th.shape, 3, 3))
-        d_zz[..., 0, 0] = 2 * mp * c2
-        # (N/D)'' = N''/D − (N' D'ᵀ + D' N'ᵀ)/D² − N D''/D² + 2 N D' D'ᵀ/D³ = (N'' − a' D'ᵀ − D' a'ᵀ − a D'')/D
-        cross = acc_z[..., :, :, None] * d_z[..., None, None, :]
-        cross = cross + np.swapaxes(cross, -1, -2)  # a' D'ᵀ + D' a'ᵀ, exactly symmetric
-        acc_zz = (n_zz - cross - acc[..., :, None, None] * d_zz[..., None, :, :]) * inv[..., None, None, None]
-        return acc, acc_z, acc_zz
+        return acc, acc_z
 
     def dynamics(self, x, u):
         x, u = np.asarray(x, dtype=np.float64), np.asarray(u, dtype=np.float64)
@@ -207,23 +244,12 @@ class CartPoleEnv(AnalyticModelMixin, TrajectoryEnv):
 
     def dynamics_hessians(self, x, u):
         x, u = np.asarray(x, dtype=np.float64), np.asarray(u, dtype=np.float64)
-        _, _, acc_zz = self._acceleration_terms(x, u, 2)
-        dt = self.dt
         shape = x.shape[:-1]
-        xi = [1, 3]  # state indices of (θ, θ̇) in z
-        acc_xx = np.zeros((*shape, 2, 4, 4))
-        for i, a in enumerate(xi):
-            for j, b in enumerate(xi):
-                acc_xx[..., a, b] = acc_zz[..., i, j]
-        acc_ux = np.zeros((*shape, 2, 1, 4))
-        acc_ux[..., 0, xi] = acc_zz[..., 2, :2]
-        acc_uu = acc_zz[..., 2:, 2:]
-        scale = np.array([dt * dt, dt * dt, dt, dt])  # position rows get dt², velocity rows dt
-        out = []
-        for a2 in (acc_xx, acc_ux, acc_uu):
-            h = np.concatenate([a2, a2], axis=-3)
-            out.append(h * scale[:, None, None])
-        return tuple(out)
+        X = np.ascontiguousarray(x.reshape(-1, 4))
+        U = np.ascontiguousarray(np.broadcast_to(u, (*shape, 1)).reshape(-1, 1))
+        fxx, fux, fuu = np.empty((len(X), 4, 4, 4)), np.empty((len(X), 4, 1, 4)), np.empty((len(X), 4, 1, 1))
+        cartpole_hessians(X, U, self.jit_params, fxx, fux, fuu)
+        return fxx.reshape(*shape, 4, 4, 4), fux.reshape(*shape, 4, 1, 4), fuu.reshape(*shape, 4, 1, 1)
 
     # ----------------------------------------------------------------- protocol hooks
     def _set_condition(self, kind, index):

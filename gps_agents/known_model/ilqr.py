@@ -4,8 +4,10 @@ One iteration (Tassa's iLQG.m, read against the papers):
 
 1. linearise the dynamics along the nominal (x̄, ū) and expand the cost to second order;
 2. backward pass in deviation coordinates (δx, δu) with Levenberg-Marquardt μ on Q_uu, the action
-   limits as a box QP per step (so the plan itself respects them) and, for ``"ddp"``, second-order
-   dynamics terms; ``"ilqg"`` adds multiplicative control noise to the backward pass;
+   limits as a box QP per step (so the plan itself respects them; only the QP's free block of Q_uu + μI
+   must be positive definite, Tassa et al. 2014) and, for ``"ddp"``, second-order dynamics terms;
+   ``"ilqg"`` adds multiplicative control noise to the backward pass. It runs compiled on the model's own
+   derivative blocks (:mod:`gps_agents.known_model.backward`);
 3. line search: every step size α is rolled out at once, u = clip(ū + α k + K (x − x̄)); the candidate
    with the lowest cost is accepted if it lowers the cost;
 4. Tassa's μ schedule (with its "momentum" dμ); stop when the relative cost change or the gradient
@@ -20,12 +22,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
+from gps_agents.known_model.backward import expansion_nonfinite, plan_backward
 from gps_agents.known_model.model import KnownModel, ModelError
 from gps_agents.known_model.rollout import closed_loop_rollout
-from gps_agents.lqr import backward_pass
 
 METHODS = ("ilqr", "ilqg", "ddp")
 
@@ -130,32 +133,70 @@ def rollout_open_loop(model: KnownModel, x0: np.ndarray, U: np.ndarray) -> tuple
     return X[0], Uc[0]
 
 
-def _linearise(model: KnownModel, X: np.ndarray, U: np.ndarray, t0: int, method: str):
-    """Dynamics blocks F (T', dX, n), cost blocks C (T', n, n), c (T', n) and DDP Hessians (or None)."""
-    T, dX = X.shape
-    dU = U.shape[1]
-    n = dX + dU
-    fx, fu = model.derivatives(X[:-1], U[:-1])
-    F = np.zeros((T, dX, n))
-    F[:-1, :, :dX], F[:-1, :, dX:] = fx, fu
+class _Expansion(NamedTuple):
+    """Model and cost derivatives along a nominal trajectory, as the model returns them."""
+
+    fx: np.ndarray  #: ``(T'-1, dX, dX)``
+    fu: np.ndarray  #: ``(T'-1, dX, dU)``
+    lx: np.ndarray  #: ``(T', dX)``
+    lu: np.ndarray  #: ``(T', dU)``
+    lxx: np.ndarray  #: ``(T', dX, dX)``
+    luu: np.ndarray  #: ``(T', dU, dU)``
+    lux: np.ndarray  #: ``(T', dU, dX)``
+    hessians: tuple | None  #: ``(fxx, fux, fuu)`` over steps 0 … T'-2 (DDP), or ``None``
+
+
+_NO_HESSIAN = np.zeros((0, 0, 0, 0))
+
+
+def _contiguous(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _linearise(model: KnownModel, X: np.ndarray, U: np.ndarray, t0: int, method: str) -> _Expansion:
+    """Dynamics Jacobians, cost derivatives and (for DDP, where the model has them) dynamics Hessians."""
+    fx, fu = (_contiguous(a) for a in model.derivatives(X[:-1], U[:-1]))
     terms = model.cost(_full_horizon(X[None], t0), _full_horizon(U[None], t0))
-    _, lx, lu, lxx, luu, lux = (a[0, t0:] for a in terms)
-    C = np.zeros((T, n, n))
-    C[:, :dX, :dX], C[:, dX:, dX:] = lxx, luu
-    C[:, dX:, :dX], C[:, :dX, dX:] = lux, np.swapaxes(lux, 1, 2)
-    c = np.concatenate([lx, lu], axis=1)
-    H = None
-    if method == "ddp":
-        hess = model.hessians(X[:-1], U[:-1])
-        if hess is not None:
-            H = np.zeros((T, dX, n, n))
-            H[:-1] = hess
-    for name, a in (("dynamics Jacobians", F), ("cost derivatives", C), ("cost gradients", c)):
-        if not np.all(np.isfinite(a)):
-            bad = int(np.argwhere(~np.isfinite(a.reshape(T, -1)))[0, 0])
-            raise ModelError(f"The model returned non-finite {name} at step {t0 + bad}; planning cannot go on. "
-                             "Check the model (or the plan's actions) for overflow.")
-    return F, C, c, H
+    _, lx, lu, lxx, luu, lux = (_contiguous(a[0, t0:]) for a in terms)
+    hess = model.hessians(X[:-1], U[:-1]) if method == "ddp" else None
+    if hess is not None:
+        hess = tuple(_contiguous(a) for a in hess)
+    which, bad = expansion_nonfinite(fx, fu, lx, lu, lxx, luu, lux, *(hess or (_NO_HESSIAN,) * 3), hess is not None)
+    if which >= 0:
+        name = ("dynamics Jacobians", "cost derivatives", "cost gradients", "dynamics Hessians")[which]
+        raise ModelError(f"The model returned non-finite {name} at step {t0 + bad}; planning cannot go on. "
+                         "Check the model (or the plan's actions) for overflow.")
+    return _Expansion(fx, fu, lx, lu, lxx, luu, lux, hess)
+
+
+def _backward(e: _Expansion, mu: float, lower: np.ndarray, upper: np.ndarray, k_init: np.ndarray, noise: np.ndarray,
+              U: np.ndarray):
+    """One backward pass at μ → (ok, K, k, Q_uu + μI, expected reduction (Σ kᵀQ_u, ½ Σ kᵀQ_uu k))."""
+    T, dU = U.shape
+    K = np.zeros((T, dU, e.lx.shape[1]))
+    k = k_init.copy()
+    Quu = np.empty((T, dU, dU))
+    dV = np.empty(2)
+    fxx, fux, fuu = e.hessians if e.hessians is not None else (_NO_HESSIAN,) * 3
+    status = plan_backward(e.fx, e.fu, e.lx, e.lu, e.lxx, e.luu, e.lux, fxx, fux, fuu, e.hessians is not None, noise, U,
+                           lower, upper, True, mu, K, k, Quu, dV)
+    return status < 0, K, k, Quu, dV
+
+
+def _precision(Quu: np.ndarray) -> np.ndarray:
+    """Q_uu + μI as a controller precision. Where DDP left it indefinite (possible only at steps where the
+    box QP holds some actions at their limits, whose curvature it does not need), its eigenvalues are
+    replaced by their absolute values, floored at 1e-8 of the largest, so that N(K x + k, Q_uu⁻¹) exists;
+    iLQR's and iLQG's Q_uu + μI are positive definite and returned as they are."""
+    w, V = np.linalg.eigh(Quu)
+    bad = w.min(axis=-1) <= 0.0
+    if not np.any(bad):
+        return Quu
+    out = Quu.copy()
+    a = np.abs(w[bad])
+    a = np.maximum(a, 1e-8 * a.max(axis=-1, keepdims=True))
+    out[bad] = np.einsum("tij,tj,tkj->tik", V[bad], a, V[bad])
+    return out
 
 
 def ilqr(model: KnownModel, x0: np.ndarray, U_init: np.ndarray, options: ILQROptions | None = None,
@@ -182,7 +223,7 @@ def ilqr(model: KnownModel, x0: np.ndarray, U_init: np.ndarray, options: ILQROpt
     T, dX = X.shape
     dU = U.shape[1]
     reg = _Regularisation(opt)
-    noise = np.full(dU, opt.control_noise) if opt.method == "ilqg" else None
+    noise = np.full(dU, opt.control_noise) if opt.method == "ilqg" else np.zeros(dU)
     K = np.zeros((T, dU, dX))
     k = np.zeros((T, dU))
     Quu = np.tile(np.eye(dU), (T, 1, 1))
@@ -190,13 +231,14 @@ def ilqr(model: KnownModel, x0: np.ndarray, U_init: np.ndarray, options: ILQROpt
     converged, reason = False, "max_iter"
     started = time.perf_counter()
     it = 0
+    expansion = None
     for it in range(1, opt.max_iter + 1):
-        F, C, c, H = _linearise(model, X, U, t0, opt.method)
-        while True:  # backward pass, raising μ until every Q_uu is positive definite
-            res = backward_pass(F, np.zeros((T, dX)), C, c, reg=reg.mu, u_lower=model.action_low - U,
-                                u_upper=model.action_high - U, k_init=k, dynamics_hessians=H,
-                                control_noise=noise, u_nominal=U)
-            if res.ok:
+        if expansion is None:  # after a rejected step the nominal is unchanged, and so is its expansion
+            expansion = _linearise(model, X, U, t0, opt.method)
+            lower, upper = model.action_low - U, model.action_high - U
+        while True:  # backward pass, raising μ until the gains exist (Q_uu + μI positive definite where needed)
+            ok, K_new, k_new, Quu_new, _ = _backward(expansion, reg.mu, lower, upper, k, noise, U)
+            if ok:
                 break
             reg.increase()
             if reg.exhausted:
@@ -204,7 +246,7 @@ def ilqr(model: KnownModel, x0: np.ndarray, U_init: np.ndarray, options: ILQROpt
         if reg.exhausted:
             reason = "regularisation exceeded its maximum in the backward pass"
             break
-        K, k, Quu = res.K, res.k, res.Quu
+        K, k, Quu = K_new, k_new, Quu_new
         grad = float(np.mean(np.max(np.abs(k) / (np.abs(U) + 1.0), axis=1)))
         if grad < opt.tol_grad and reg.mu < 1e-5:
             reg.decrease()
@@ -218,6 +260,7 @@ def ilqr(model: KnownModel, x0: np.ndarray, U_init: np.ndarray, options: ILQROpt
         if Js[best] < J:
             improvement = J - Js[best]
             X, U, J = Xs[best], Us[best], float(Js[best])
+            expansion = None
             reg.decrease()
             history.append(J)
             if improvement < opt.tol_rel_cost * abs(J):
@@ -233,5 +276,5 @@ def ilqr(model: KnownModel, x0: np.ndarray, U_init: np.ndarray, options: ILQROpt
             reason = "callback"
             break
     elapsed = time.perf_counter() - started
-    return ILQRResult(X=X, U=U, K=K, Quu=Quu, cost=J, cost_history=history, iterations=it, converged=converged,
+    return ILQRResult(X=X, U=U, K=K, Quu=_precision(Quu), cost=J, cost_history=history, iterations=it, converged=converged,
                       reason=reason, reg=reg.mu, time_per_iteration_s=elapsed / max(it, 1))

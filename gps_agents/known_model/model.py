@@ -37,8 +37,9 @@ class KnownModel(Protocol):
     def derivatives(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Jacobians ``fx (..., dX, dX)`` and ``fu (..., dX, dU)`` of :meth:`step`."""
 
-    def hessians(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | None:
-        """Second derivatives as ``(..., dX, n, n)`` blocks over y = [x; u], or ``None``."""
+    def hessians(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Second derivatives of :meth:`step` ``(fxx (..., dX, dX, dX), fux (..., dX, dU, dX),
+        fuu (..., dX, dU, dU))``, index order ``[output, input, input]``, or ``None``."""
 
     def cost(self, X: np.ndarray, U: np.ndarray):
         """``CostTerms`` of trajectories ``(N, T, ·)`` under the current condition."""
@@ -104,10 +105,6 @@ class AnalyticModel(EnvCost):
         self.model_steps += int(np.prod(np.shape(X)[:-1]))
         return self.env.dynamics_derivatives(X, U)
 
-    def hessians(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | None:
-        hess = self.env.dynamics_hessians(X, U) if hasattr(self.env, "dynamics_hessians") else None
-        if hess is None:
-            return None
-        fxx, fux, fuu = hess
-        return np.concatenate([np.concatenate([fxx, np.swapaxes(fux, -1, -2)], -1), np.concatenate([fux, fuu], -1)],
-                              -2)
+    def hessians(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        # passed on as the env returns them: the planner's backward pass reads the three blocks directly
+        return self.env.dynamics_hessians(X, U) if hasattr(self.env, "dynamics_hessians") else None

@@ -11,23 +11,55 @@ import numba as nb
 import numpy as np
 
 
+def _make_rollout(step):
+    """The batched rollout compiled for one model step function.
+
+    The step is a compile-time constant of the closure rather than an argument: numba types a function
+    argument on every call (several microseconds, as much as a short rollout), and a constant lets it call
+    the step directly.
+    """
+
+    @nb.njit(cache=False)
+    def rollout(params, x0, Xbar, Ubar, K, k, alphas, lo, hi, X, U):
+        _rollout_loop(step, params, x0, Xbar, Ubar, K, k, alphas, lo, hi, X, U)
+
+    return rollout
+
+
+_ROLLOUTS: dict = {}
+
+
+def _compiled_rollout(step):
+    if step not in _ROLLOUTS:
+        _ROLLOUTS[step] = _make_rollout(step)
+    return _ROLLOUTS[step]
+
+
 @nb.njit(cache=False)
-def _rollout_compiled(step, params, x0, Xbar, Ubar, K, k, alphas, lo, hi, X, U):
+def _rollout_loop(step, params, x0, Xbar, Ubar, K, k, alphas, lo, hi, X, U):
     n_cand, T, dX = X.shape
     dU = U.shape[2]
     dx = np.empty(dX)
+    # The model step reads and writes these buffers: passing it views X[a, t], U[a, t], X[a, t + 1] instead
+    # creates (and reference-counts) three arrays per step, which took twice as long as the step itself.
+    x, u, x_next = np.empty(dX), np.empty(dU), np.empty(dX)
     for a in range(n_cand):
-        X[a, 0] = x0
+        for i in range(dX):
+            x[i] = x0[i]
         for t in range(T):
             for i in range(dX):
-                dx[i] = X[a, t, i] - Xbar[t, i]
+                X[a, t, i] = x[i]
+                dx[i] = x[i] - Xbar[t, i]
             for j in range(dU):
                 s = Ubar[t, j] + alphas[a] * k[t, j]
                 for i in range(dX):
                     s += K[t, j, i] * dx[i]
-                U[a, t, j] = min(max(s, lo[j]), hi[j])
+                u[j] = min(max(s, lo[j]), hi[j])
+                U[a, t, j] = u[j]
             if t < T - 1:
-                step(X[a, t], U[a, t], params, X[a, t + 1])
+                step(x, u, params, x_next)
+                for i in range(dX):
+                    x[i] = x_next[i]
 
 
 def closed_loop_rollout(model, x0: np.ndarray, Xbar: np.ndarray, Ubar: np.ndarray, K: np.ndarray, k: np.ndarray,
@@ -49,10 +81,11 @@ def closed_loop_rollout(model, x0: np.ndarray, Xbar: np.ndarray, Ubar: np.ndarra
     X = np.empty((len(alphas), T, dX))
     U = np.empty((len(alphas), T, dU))
     if getattr(model, "jit_step", None) is not None:
-        with np.errstate(all="ignore"):
-            _rollout_compiled(model.jit_step, model.jit_params, np.ascontiguousarray(x0, dtype=np.float64),
-                              np.ascontiguousarray(Xbar), np.ascontiguousarray(Ubar), np.ascontiguousarray(K),
-                              np.ascontiguousarray(k), alphas, model.action_low, model.action_high, X, U)
+        # numba code ignores numpy's error state, so no np.errstate here (entering one costs microseconds)
+        _compiled_rollout(model.jit_step)(model.jit_params, np.ascontiguousarray(x0, dtype=np.float64),
+                                          np.ascontiguousarray(Xbar), np.ascontiguousarray(Ubar),
+                                          np.ascontiguousarray(K), np.ascontiguousarray(k), alphas, model.action_low,
+                                          model.action_high, X, U)
         model.model_steps += len(alphas) * (T - 1)
         return X, U
     x = np.broadcast_to(x0, (len(alphas), dX)).astype(np.float64)

@@ -29,6 +29,11 @@ def fmt_stats(s, spec=".3f"):
     return f"{s[0]:{spec}} ({s[1]:{spec}}–{s[2]:{spec}})"
 
 
+def cpu_median(row: Row) -> str:
+    """Median process CPU time per iteration (less sensitive to other processes than wall time)."""
+    return fmt(row.cpu_ms_per_iter[0] if row.cpu_ms_per_iter is not None else None)
+
+
 def fmt_to(row: Row, rel: float, ref):
     it = row.to(rel, ref)
     if it is None:
@@ -205,9 +210,10 @@ def write_markdown(out: Path, results, bw_rows, bw_notes, notes, repeats, bw_cal
     L += [*(f"- **Note:** {n}" for n in notes)]
 
     L += ["", "## 1–3. Benchmark problems (unlimited torque / force)", ""]
-    head = ("| solver | iters (stop) | ms/iter median (min–max) | solve ms median | final J | to 1e-3 (own) | "
-            "to 1e-6 (own) | to 1e-3 (opt) | to 1e-6 (opt) | basin optimum J* | (J−J*)/J* | success | basin |")
-    sep = "|" + "---|" * 13
+    head = ("| solver | iters (stop) | ms/iter median (min–max) | CPU ms/iter median | solve ms median | final J | "
+            "to 1e-3 (own) | to 1e-6 (own) | to 1e-3 (opt) | to 1e-6 (opt) | basin optimum J* | (J−J*)/J* | success | "
+            "basin |")
+    sep = "|" + "---|" * 14
     for p, rows, cold in results:
         if not p.benchmark:
             continue
@@ -215,20 +221,20 @@ def write_markdown(out: Path, results, bw_rows, bw_notes, notes, repeats, bw_cal
         for r in [*rows, *([cold] if cold else [])]:
             own = r.final_cost if r.history is not None else None
             L.append(f"| {r.solver} {r.variant} | {r.iterations} ({r.stop}) | {fmt_stats(r.ms_per_iter)} | "
-                     f"{fmt_stats(r.solve_ms, '.1f')} | {r.final_cost:.9f} | {fmt_to(r, 1e-3, own)} | "
+                     f"{cpu_median(r)} | {fmt_stats(r.solve_ms, '.1f')} | {r.final_cost:.9f} | {fmt_to(r, 1e-3, own)} | "
                      f"{fmt_to(r, 1e-6, own)} | {fmt_to(r, 1e-3, r.optimum)} | {fmt_to(r, 1e-6, r.optimum)} | "
                      f"{fmt(r.optimum, '.9f')} | {fmt(r.rel_gap, '.2e')} | {r.success} | {r.basin} |")
         L += ["", basin_summary(rows, cold), ""]
 
     L += ["## Torque-limited envs (for the record; ours only, IPOPT with the box for the optimum)", "",
-          "| problem | solver | iters (stop) | ms/iter median (min–max) | solve ms median | final J | "
-          "to 1e-3 (own) | basin optimum J* | (J−J*)/J* | success | basin |", "|" + "---|" * 11]
+          "| problem | solver | iters (stop) | ms/iter median (min–max) | CPU ms/iter median | solve ms median | "
+          "final J | to 1e-3 (own) | basin optimum J* | (J−J*)/J* | success | basin |", "|" + "---|" * 12]
     for p, rows, cold in results:
         if p.benchmark:
             continue
         for r in [*rows, *([cold] if cold else [])]:
             L.append(f"| {p.label} | {r.solver} {r.variant} | {r.iterations} ({r.stop}) | {fmt_stats(r.ms_per_iter)}"
-                     f" | {fmt_stats(r.solve_ms, '.1f')} | {r.final_cost:.9f} | "
+                     f" | {cpu_median(r)} | {fmt_stats(r.solve_ms, '.1f')} | {r.final_cost:.9f} | "
                      f"{fmt_to(r, 1e-3, r.final_cost if r.history else None)} | {fmt(r.optimum, '.9f')} | "
                      f"{fmt(r.rel_gap, '.2e')} | {r.success} | {r.basin} |")
     L += ["", *(f"- {p.label}: {basin_summary(rows, cold)}" for p, rows, cold in results if not p.benchmark), ""]

@@ -104,8 +104,44 @@ class OursRunner(Runner):
                          "ms; "
                          f"final μ {res.reg:.3g}; iterations without a cost decrease (the final gradient-test one included) "
                          f"{int(np.sum(np.diff(res.cost_history) == 0))} of {res.iterations}")
+        row.notes.append(phase_breakdown(p, self.opt, self.U0))
         if abs(J_check - res.cost) > 1e-9 * abs(res.cost):
             row.notes.append(f"MISMATCH: reported cost {res.cost:.12g} ≠ re-evaluated {J_check:.12g}")
         row.success = success(p, res.X)
         row.basin = basin_signature(p, res.X)
         return row
+
+
+MODEL_PHASES = (("derivatives", "dynamics Jacobians"), ("hessians", "dynamics Hessians"), ("cost", "cost derivatives"),
+                ("cost_value", "trajectory costs"))
+
+
+def phase_breakdown(p: Problem, opt: ILQROptions, U0: np.ndarray, repeats: int = 3) -> str:
+    """Where an iteration's process CPU time goes: the model's queries (timed by wrapping the model's methods
+    for a few extra, untimed-in-the-table solves) and the solver's own rest (compiled backward pass, compiled
+    line-search rollouts through the env's ``jit_step``, Python)."""
+    model = p.model
+    spent = {name: 0.0 for name, _ in MODEL_PHASES}
+
+    def timed(name, fn):
+        def call(*args):
+            c = time.process_time()
+            out = fn(*args)
+            spent[name] += time.process_time() - c
+            return out
+        return call
+
+    for name, _ in MODEL_PHASES:
+        setattr(model, name, timed(name, getattr(model, name)))
+    try:
+        c = time.process_time()
+        iterations = sum(ilqr(model, p.x0, U0, opt).iterations for _ in range(repeats))
+        total = time.process_time() - c
+    finally:
+        for name, _ in MODEL_PHASES:
+            delattr(model, name)  # back to the class's methods
+    us = {name: spent[name] / iterations * 1e6 for name in spent}
+    parts = ", ".join(f"{label} {us[name]:.0f}" for name, label in MODEL_PHASES if spent[name] > 0)
+    rest = (total - sum(spent.values())) / iterations * 1e6
+    return (f"CPU µs per iteration ({repeats} extra solves): model queries: {parts}; solver's own (backward pass, "
+            f"rollouts, Python) {rest:.0f}; total {total / iterations * 1e6:.0f}")
