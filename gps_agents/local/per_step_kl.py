@@ -14,8 +14,8 @@ keep it bounded, and raising η_t fixes a non-PD Q̃_uu as in the global search.
 at once; the steps interact (KL_t depends on every η through the state marginals and the value function),
 so where bisection has not met every |KL_t − ε_t| < tol·ε_t after ``bisection_rounds``, Adam ascends the dual
 (gradient KL_t − ε_t, as the original) — here on log η, so one step size suits every scale of η (the
-original's α = 0.005 on η itself barely moves an η of 10³). A Q̃_uu that is not positive definite raises only
-that step's η_t, the increment doubling, as in the original.
+original's α = 0.005 on η itself barely moves an η of 10³). A Q̃_uu that is not positive definite raises
+that step's η_t and those of the steps after it (the original raised only η_t), the increments doubling.
 """
 
 from __future__ import annotations
@@ -109,8 +109,12 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
             eta = eta.copy()
             t_bad = failed_step[bad]
             lo[bad, t_bad] = np.maximum(lo[bad, t_bad], eta[bad, t_bad])  # never try a failing η_t again
-            eta[bad, t_bad] += delta[bad, t_bad]
-            delta[bad, t_bad] *= 2.0
+            # raise η_t and every later η_s: Q̃_uu,t is the sum of step t's cost, η_t P̄_t and the value of the
+            # steps after it, which an indefinite cost (the GPS log term) can make arbitrarily negative through
+            # small later η (Insertion2D: no η_t ≤ 1e16 alone sufficed); the KL terms η_s K̄ᵀP̄K̄ bound it
+            for m, t in zip(bad, t_bad, strict=True):
+                eta[m, t:] = np.minimum(eta[m, t:] + delta[m, t:], max_eta)
+                delta[m, t:] = np.minimum(2.0 * delta[m, t:], max_eta)
             over = eta[bad, t_bad] >= max_eta
             if over.any():
                 m, t = int(bad[over][0]), int(t_bad[over][0])
