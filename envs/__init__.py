@@ -19,6 +19,12 @@ _ENVS = {
     "gps/PointMassWall-v0": ("envs.classic.point_mass_wall:PointMassWallEnv", 100),
     "gps/Insertion2D-v0": ("envs.insertion.insertion2d:Insertion2DEnv", 100),
     "gps/Insertion3D-v0": ("envs.insertion.insertion3d:Insertion3DEnv", 100),
+    "gps/Walker-v0": ("envs.walker.walker:WalkerEnv", 100),
+    "gps/Octopus-v0": ("envs.octopus.octopus:OctopusEnv", 100),
+    "gps/Reacher-v0": ("envs.reacher.reacher:ReacherEnv", 50),
+    "gps/Pusher-v0": ("envs.pusher.pusher:PusherEnv", 100),
+    "gps/Door-v0": ("envs.door.door:DoorEnv", 100),
+    "gps/Plug-v0": ("envs.plug.plug:PlugEnv", 100),
     "gps/Hockey-v0": ("envs.hockey.hockey:HockeyEnv", 100),
     "gps/Swimmer-v0": ("envs.swimmer.swimmer:SwimmerEnv", 100),
 }

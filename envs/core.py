@@ -35,6 +35,11 @@ from gymnasium import spaces
 
 Condition = int | str
 
+try:  # the clip ufunc itself: np.clip adds ~1.5 µs of Python dispatch per call (same ufunc, same results)
+    from numpy._core.umath import clip as _clip
+except ImportError:  # numpy < 2
+    from numpy.core.umath import clip as _clip
+
 
 class CostTerms(NamedTuple):
     """Per-step cost and its derivatives; every field has leading shape ``(N, T)``."""
@@ -125,6 +130,9 @@ class TrajectoryEnv(gym.Env):
         self._current: tuple[str, int] = ("train", 0)
         self._state = np.zeros(state_dim)
         self._t = 0
+        self._time_index = np.arange(self.horizon)  # step t's cost uses the slice [t:t+1] (no allocation)
+        self._bounds_of: spaces.Box | None = None
+        self._bounds: tuple[np.ndarray, np.ndarray] = (low, high)
 
     # ----------------------------------------------------------------- subclass API
     def _set_condition(self, kind: str, index: int) -> np.ndarray:
@@ -229,23 +237,35 @@ class TrajectoryEnv(gym.Env):
         self._t = 0
         return self._observation(self._state), {"condition": self.condition, "state": self._state.copy(), "t": 0}
 
+    def _action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The action bounds as float64 arrays, cached per action-space object (a subclass may replace it)."""
+        space = self.action_space
+        if self._bounds_of is not space:
+            self._bounds = (space.low.astype(np.float64), space.high.astype(np.float64))
+            self._bounds_of = space
+        return self._bounds
+
     def step(self, action):
+        # Lean on purpose (scripts/bench_envs.py measures the overhead beyond the simulation): the clip ufunc
+        # without np.clip's Python wrapper, cached float64 bounds, one index array per step; same results.
         if self._t >= self.horizon:
             raise RuntimeError(f"The episode is over after {self.horizon} steps; call reset() first.")
-        u = np.clip(np.asarray(action, dtype=np.float64).reshape(self.action_space.shape),
-                    self.action_space.low, self.action_space.high)
+        low, high = self._action_bounds()
+        u = _clip(np.asarray(action, dtype=np.float64).reshape(low.shape), low, high)
         x, t = self._state, self._t
-        l = float(self._cost_terms(x[None, None], u[None, None], np.array([t]), derivatives=False)[0, 0])
-        info: dict[str, Any] = {"condition": self.condition, "cost": l}
+        tt = self._time_index[t:t + 1] if t < self._time_index.size else np.array([t])  # horizon changed later
+        l = float(self._cost_terms(x[None, None], u[None, None], tt, derivatives=False)[0, 0])
+        info: dict[str, Any] = {"condition": condition_label(*self._current), "cost": l}
         last = t == self.horizon - 1
         if last:
             info["is_success"] = bool(self._success(x))
-        self._state = np.asarray(self._next_state(x, u), dtype=np.float64)
+        state = np.asarray(self._next_state(x, u), dtype=np.float64)
+        self._state = state
         self._t = t + 1
-        info["unstable"] = not np.all(np.isfinite(self._state)) or self._step_was_unstable()
-        info["state"] = self._state.copy()
+        info["unstable"] = not np.isfinite(state).all() or self._step_was_unstable()
+        info["state"] = state.copy()
         info["t"] = self._t
-        return self._observation(self._state), -l, False, last, info
+        return self._observation(state), -l, False, last, info
 
     def render(self):
         if self.render_mode == "rgb_array":
@@ -260,11 +280,25 @@ class AnalyticModelMixin:
     ``dynamics_hessians`` (second-order terms, for DDP) is optional: envs without it return ``None``.
     ``jit_step`` is optional too: a numba ``@njit`` function ``(x, u, params, out) -> None`` for one
     state with parameters ``self.jit_params`` (a float64 array), which planners use to roll out many
-    candidates in compiled code. It must compute exactly what ``dynamics`` computes. Assign it as
+    candidates in compiled code, and ``env.step`` uses it too. It must compute exactly what ``dynamics``
+    computes, bit for bit. Assign it as
     ``jit_step = staticmethod(my_step)``: a bare numba function on a class binds like a method.
     """
 
     jit_step = None
+    _step_with_jit = False  # set per subclass below
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+
+        def owner(name: str) -> type:
+            return next(k for k in cls.__mro__ if name in k.__dict__)
+
+        # env.step runs the compiled kernel (~1 µs instead of ~10-50 µs of vectorised numpy on one state; the
+        # two agree bit for bit, tests/test_bench_envs.py), but only where jit_step was defined with or after
+        # the dynamics it mirrors: a subclass that overrides dynamics alone keeps stepping with its dynamics.
+        jit_owner = owner("jit_step")
+        cls._step_with_jit = jit_owner is not AnalyticModelMixin and issubclass(jit_owner, owner("dynamics"))
 
     def dynamics(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Next state, shape ``(..., dX)``, for states ``(..., dX)`` and actions ``(..., dU)``."""
@@ -282,4 +316,9 @@ class AnalyticModelMixin:
         return None
 
     def _next_state(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        return self.dynamics(x, u)
+        step = self.jit_step
+        if step is None or not self._step_with_jit:
+            return self.dynamics(x, u)
+        out = np.empty(x.shape[-1])
+        step(x, u, self.jit_params, out)
+        return out

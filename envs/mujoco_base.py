@@ -55,6 +55,8 @@ class MujocoTrajectoryEnv(TrajectoryEnv):
         self._renderer: mujoco.Renderer | None = None
         self._warnings_before_step = self._warnings_after_step = 0
         self._jac = np.zeros((3, nv))
+        self._site_index = np.array(self.ee_site_ids, dtype=np.intp)
+        self._state_jacs = np.zeros((k, 3, nv))  # state_from_data's scratch (its result is always a new array)
 
     # ----------------------------------------------------------------- state map
     def _site_kinematics(self, model, data) -> tuple[np.ndarray, np.ndarray]:
@@ -68,10 +70,17 @@ class MujocoTrajectoryEnv(TrajectoryEnv):
         return pos, jacs
 
     def state_from_data(self, model, data) -> np.ndarray:
-        """x = [qpos, qvel, site positions, site velocities J q̇] from a MuJoCo data."""
-        pos, jacs = self._site_kinematics(model, data)
-        vel = jacs @ data.qvel
-        return np.concatenate([data.qpos, data.qvel, pos.ravel(), vel.ravel()])
+        """x = [qpos, qvel, site positions, site velocities J q̇] from a MuJoCo data.
+
+        The same MuJoCo calls and arithmetic as :meth:`_site_kinematics`, with its Jacobians in a scratch
+        buffer (this runs on every env step and every planner step)."""
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        jacs = self._state_jacs
+        for j, sid in enumerate(self.ee_site_ids):
+            mujoco.mj_jacSite(model, data, jacs[j], None, sid)
+        qvel = data.qvel
+        return np.concatenate((data.qpos, qvel, data.site_xpos[self._site_index].ravel(), (jacs @ qvel).ravel()))
 
     def state_jacobian(self, model, data, eps: float = 1e-6) -> np.ndarray:
         """∂x/∂[qpos, qvel] ``(dX, 2 nv)``; the d(J q̇)/dq block by central differences."""
@@ -113,8 +122,12 @@ class MujocoTrajectoryEnv(TrajectoryEnv):
     _INSTABILITY_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
                              mujoco.mjtWarning.mjWARN_BADQACC)
 
+    _WARNING_INDEX = tuple(int(w) for w in _INSTABILITY_WARNINGS)
+
     def _warning_count(self) -> int:
-        return sum(int(self.data.warning[w].number) for w in self._INSTABILITY_WARNINGS)
+        n = self.data.warning.number  # every warning's count in one array (indexing the list costs ~1 µs each)
+        i, j, k = self._WARNING_INDEX
+        return int(n[i]) + int(n[j]) + int(n[k])
 
     def _step_was_unstable(self) -> bool:
         return self._warnings_after_step > self._warnings_before_step
