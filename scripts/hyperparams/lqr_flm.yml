@@ -41,3 +41,12 @@ gps/PointMassWall-v0:
   <<: *lqr-flm-defaults
   n_timesteps: 40000          # 20 iterations
   init_var: 4.0               # the same exploration as PI2 and PILQR there
+
+# PILQR's tasks (results/pilqr.md): the defaults, 20 iterations.
+gps/Plug-v0:
+  <<: *lqr-flm-defaults
+  n_timesteps: 40000
+
+gps/Pusher-v0:
+  <<: *lqr-flm-defaults
+  n_timesteps: 40000

@@ -29,3 +29,11 @@ gps/PointMassWall-v0:
 gps/Insertion2D-v0:
   <<: *pi2-defaults
   n_timesteps: 400000         # 50 iterations (1000 episodes per condition)
+
+gps/Plug-v0:
+  <<: *pi2-defaults
+  n_timesteps: 400000         # 50 iterations (1000 episodes per condition)
+
+gps/Pusher-v0:
+  <<: *pi2-defaults
+  n_timesteps: 400000         # 50 iterations (1000 episodes per condition)

@@ -36,3 +36,9 @@ gps/DoubleIntegrator-v0:
   <<: *pilqr-defaults
   n_timesteps: 80000
   num_samples: 10
+
+gps/Plug-v0:
+  <<: *pilqr-defaults
+
+gps/Pusher-v0:
+  <<: *pilqr-defaults
