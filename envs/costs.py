@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from envs.core import CostTerms
@@ -24,6 +26,10 @@ def quadratic_cost(
     :param action_weights: diagonal action weights per step, ``(K, dU)``.
     :param derivatives: return :class:`CostTerms` if true, else only ``l`` ``(N, K)``.
     """
+    if not derivatives and X.shape[0] == 1 and X.shape[1] == 1:  # env.step's case: two dot products
+        d = X[0, 0] - (x_target if np.ndim(x_target) == 1 else x_target[0])
+        u = U[0, 0]
+        return np.array([[0.5 * (float(np.dot(state_weights[0] * d, d)) + float(np.dot(action_weights[0] * u, u)))]])
     d = X - x_target
     lx = state_weights * d
     lu = action_weights * U
@@ -140,6 +146,9 @@ def ee_point_cost(
     targets = np.asarray(targets, dtype=np.float64)
     k = targets.shape[0]
     N, K, dX = X.shape
+    if not derivatives and N == 1 and K == 1:  # env.step's case: plain floats, a third of the numpy path's time
+        return np.array([[_one_step_ee_cost(X[0, 0], U[0, 0], point_index, targets, float(np.asarray(time_weights)[0]),
+                                            action_weights, l1, l2, alpha, point_weights, penalty)]])
     dU = U.shape[2]
     sl = slice(point_index, point_index + 3 * k)
     P = X[..., sl].reshape(N, K, k, 3)
@@ -160,3 +169,18 @@ def ee_point_cost(
     luu = np.zeros((N, K, dU, dU))
     luu[..., np.arange(dU), np.arange(dU)] = wu
     return CostTerms(l, lx, wu * U, lxx, luu, np.zeros((N, K, dU, dX)))
+
+
+def _one_step_ee_cost(x, u, point_index, targets, time_weight, action_weights, l1, l2, alpha, point_weights, penalty):
+    """:func:`ee_point_cost`'s l for one state and action, in Python floats (the same sums, same order of terms)."""
+    n = targets.size
+    d = (x[point_index:point_index + n] - targets.ravel()).tolist()
+    if point_weights is None:
+        sq = [v * v for v in d]
+    else:
+        sq = [w * v * v for w, v in zip(np.broadcast_to(point_weights, targets.shape).ravel().tolist(), d, strict=True)]
+    total = 0.0
+    for j in range(0, n, 3):
+        s = sq[j] + sq[j + 1] + sq[j + 2]
+        total += 0.5 * l2 * s + (0.5 * l1 * math.log(alpha + s) if penalty == "log" else l1 * math.sqrt(alpha + s))
+    return time_weight * total + 0.5 * float(np.dot(u * u, action_weights))

@@ -277,6 +277,8 @@ class WalkerEnv(MujocoTrajectoryEnv):
     # ----------------------------------------------------------------- cost and success
     def _cost_terms(self, X, U, t, derivatives):
         K = len(t)
+        if K == 1:  # env.step's case: views, not np.broadcast_to (which cost half of a step's Python time)
+            return quadratic_cost(X, U, self._x_target, self.state_weights[None], self.action_weights[None], derivatives)
         return quadratic_cost(X, U, self._x_target, np.broadcast_to(self.state_weights, (K, X.shape[-1])),
                               np.broadcast_to(self.action_weights, (K, U.shape[-1])), derivatives)
 
