@@ -91,11 +91,16 @@ class PointMassWallEnv(DoubleIntegratorEnv):
         return super().reset(seed=seed, options=options)
 
     def _next_state(self, x, u):
-        self._wall_steps += bool(self.in_wall(x))
+        self._wall_steps += self._in_wall_one(float(x[0]), float(x[1]))
         return super()._next_state(x, u)
+
+    def _in_wall_one(self, px: float, py: float) -> bool:
+        return self.wall_x[0] <= px <= self.wall_x[1] and not self.gap_y[0] < py < self.gap_y[1]
 
     def _cost_terms(self, X, U, t, derivatives):
         terms = super()._cost_terms(X, U, t, derivatives)
+        if not derivatives and X.shape[0] == 1 and X.shape[1] == 1:  # env.step's case, in floats
+            return terms + self.wall_cost * self._in_wall_one(float(X[0, 0, 0]), float(X[0, 0, 1]))
         penalty = self.wall_cost * self.in_wall(X)
         if not derivatives:
             return terms + penalty

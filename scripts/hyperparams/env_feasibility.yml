@@ -40,4 +40,5 @@ gps/Reacher-v0:
 gps/Door-v0:
   ilqg: {max_iter: 200}
 gps/Plug-v0:
-  ilqg: {max_iter: 200}
+  # MPC: open loop, condition 1's plan stalls (line search, iteration 58) with the right pin 0.4 mm short
+  ilqg: {max_iter: 200, mpc_replan_every: 10, mpc_iterations: 20}
