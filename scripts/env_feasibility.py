@@ -200,6 +200,7 @@ def report(out: Path, order: list[str], command: str) -> Path:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     summary = []
+    notes = {k: (v or {}).get("note", "") for k, v in yaml.safe_load(SETTINGS.read_text()).items()}
     for env_id in ids:
         r = records[env_id]
         done = r["conditions"]
@@ -216,9 +217,10 @@ def report(out: Path, order: list[str], command: str) -> Path:
         ok = sum(c["success"] for c in done.values())
         trivial = sum(c["zero_action"]["success"] for c in done.values())
         summary.append(f"| `{env_id}` | {ok} / {len(done)} of {r['num_conditions']} | {trivial} | "
-                       f"`{ilqg_call(r['settings'])}`{' + demonstration' if r['settings'].get('demonstration') else ''} |")
-    lines += ["", "## Summary", "", "| env | ILQG successes / run of M | zero-action successes | call |",
-              "|---|---|---|---|", *summary]
+                       f"`{ilqg_call(r['settings'])}`{' + demonstration' if r['settings'].get('demonstration') else ''} | "
+                       f"{notes.get(env_id, '')} |")
+    lines += ["", "## Summary", "", "| env | ILQG successes / run of M | zero-action successes | call | note |",
+              "|---|---|---|---|---|", *summary]
     walker = records.get("gps/Walker-v0")
     if walker:
         lines += ["", "## Walker speed (issue: ≥ 80 % of v* for the whole episode, without falling)", "",

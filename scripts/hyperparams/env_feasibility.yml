@@ -4,6 +4,7 @@
 #   env_kwargs:    gym.make kwargs (none are needed: every env is checked with its registered defaults)
 #   demonstration: start the planner from env.unwrapped.demonstration(condition) (the walker's stabilising
 #                  demonstration, see envs/walker/walker.py) instead of zero actions
+#   note:          a remark printed in the summary of results/envs.md
 # The entries follow the settings each env's author measured (module docstrings, scripts/hyperparams/ilqg.yml).
 # Order = run order: the cheap envs first.
 
@@ -19,6 +20,7 @@ gps/PointMassWall-v0:
   # by design (envs/classic/point_mass_wall.py) the wall's cost has zero derivatives: iLQR does not see it and
   # is expected to fail here; the row documents that, it is not a feasibility target
   ilqg: {max_iter: 200}
+  note: "fails by design: the wall's cost has zero derivatives (PILQR's test task; PI2 and PILQR solve it, results/pilqr.md)"
 gps/Insertion2D-v0:
   ilqg: {max_iter: 200}  # envs/README.md: 89-115 iterations
 gps/Swimmer-v0:
@@ -30,9 +32,11 @@ gps/Insertion3D-v0:
 gps/Pusher-v0:
   # envs/pusher/pusher.py: open loop succeeds in 3 of 4 layouts; MPC (replan every 10 steps, 20 iterations) in 4
   ilqg: {max_iter: 200, mpc_replan_every: 10, mpc_iterations: 20}
+  note: "MPC (open loop: 3 / 4 layouts)"
 gps/Walker-v0:
   ilqg: {max_iter: 200}  # envs/walker/walker.py: from the demonstration, 200 iterations per condition
   demonstration: true
+  note: "from the stabilising demonstration; speed below"
 gps/Octopus-v0:
   ilqg: {max_iter: 300}  # envs/octopus/octopus.py: 152-300 iterations, 58-194 s per condition
 gps/Reacher-v0:
@@ -42,3 +46,4 @@ gps/Door-v0:
 gps/Plug-v0:
   # MPC: open loop, condition 1's plan stalls (line search, iteration 58) with the right pin 0.4 mm short
   ilqg: {max_iter: 200, mpc_replan_every: 10, mpc_iterations: 20}
+  note: "MPC (open loop: 3 / 4, condition 1 stalls 0.4 mm short)"
