@@ -147,7 +147,7 @@ def ee_point_cost(
     k = targets.shape[0]
     N, K, dX = X.shape
     if not derivatives and N == 1 and K == 1:  # env.step's case: plain floats, a third of the numpy path's time
-        return np.array([[_one_step_ee_cost(X[0, 0], U[0, 0], point_index, targets, float(np.asarray(time_weights)[0]),
+        return np.array([[one_step_ee_cost(X[0, 0], U[0, 0], point_index, targets, float(np.asarray(time_weights)[0]),
                                             action_weights, l1, l2, alpha, point_weights, penalty)]])
     dU = U.shape[2]
     sl = slice(point_index, point_index + 3 * k)
@@ -171,14 +171,16 @@ def ee_point_cost(
     return CostTerms(l, lx, wu * U, lxx, luu, np.zeros((N, K, dU, dX)))
 
 
-def _one_step_ee_cost(x, u, point_index, targets, time_weight, action_weights, l1, l2, alpha, point_weights, penalty):
+def one_step_ee_cost(x, u, point_index, targets, time_weight, action_weights, l1, l2, alpha, point_weights, penalty):
     """:func:`ee_point_cost`'s l for one state and action, in Python floats (the same sums, same order of terms)."""
     n = targets.size
     d = (x[point_index:point_index + n] - targets.ravel()).tolist()
     if point_weights is None:
         sq = [v * v for v in d]
     else:
-        sq = [w * v * v for w, v in zip(np.broadcast_to(point_weights, targets.shape).ravel().tolist(), d, strict=True)]
+        pw = np.asarray(point_weights, dtype=np.float64)
+        w = pw.ravel() if pw.size == n else np.broadcast_to(pw, targets.shape).ravel()  # (k, 3) needs no broadcast
+        sq = [wi * v * v for wi, v in zip(w.tolist(), d, strict=True)]
     total = 0.0
     for j in range(0, n, 3):
         s = sq[j] + sq[j + 1] + sq[j + 2]

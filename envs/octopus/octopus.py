@@ -56,6 +56,8 @@ the plans reach the targets after about 1 s and hold them. Doing nothing (the st
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 from gymnasium import spaces
@@ -280,8 +282,14 @@ class OctopusEnv(MujocoTrajectoryEnv):
     # ----------------------------------------------------------------- cost and success
     def _cost_terms(self, X, U, t, derivatives):
         N, K, dX = X.shape
-        wt = np.where(np.asarray(t) == self.horizon - 1, self.final_multiplier, 1.0)
         wu = self.action_weights
+        if not derivatives and N == 1 and K == 1:  # env.step's case: the same sum on 1-D arrays
+            d = self._tip_jac @ X[0, 0] + (self.tip_rest - self.target)
+            s, u = float(d @ d), U[0, 0]
+            wt = self.final_multiplier if int(t[0]) == self.horizon - 1 else 1.0
+            return np.array([[wt * (0.5 * self.l2 * s + 0.5 * self.l1 * math.log(self.alpha + s))
+                              + 0.5 * float(np.dot(u * u, wu))]])
+        wt = np.where(np.asarray(t) == self.horizon - 1, self.final_multiplier, 1.0)
         d = X @ self._tip_jac.T + (self.tip_rest - self.target)  # p_tip − target, (N, K, 2)
         s = np.einsum("nki,nki->nk", d, d)
         l = wt * (0.5 * self.l2 * s + 0.5 * self.l1 * np.log(self.alpha + s)) + 0.5 * np.einsum("nkj,j,nkj->nk", U, wu, U)
