@@ -163,6 +163,43 @@ def make_workspace(dX, dU):
 
 
 @nb.njit(cache=True)
+def value_update(Qyy, Qy, K, k, Vxx, Vx, m, M):
+    """V at t for any (K, k), with the unregularised Q (both backward passes use it):
+    Vxx = Qxx + Kᵀ(Quu K + Qux) + Quxᵀ K,
+    Vx = Qx + Kᵀ(Quu k + Qu) + Quxᵀ k. :return: (kᵀQ_u, ½ kᵀQ_uu k)."""
+    dX = Vxx.shape[0]
+    dU = k.shape[0]
+    d1 = 0.0
+    d2 = 0.0
+    for i in range(dU):
+        s = Qy[dX + i]
+        for p in range(dU):
+            s += Qyy[dX + i, dX + p] * k[p]
+        m[i] = s
+        d1 += k[i] * Qy[dX + i]
+        d2 += 0.5 * k[i] * (s - Qy[dX + i])
+        for j in range(dX):
+            s = Qyy[dX + i, j]
+            for p in range(dU):
+                s += Qyy[dX + i, dX + p] * K[p, j]
+            M[i, j] = s
+    for i in range(dX):
+        for j in range(i, dX):
+            s = Qyy[i, j]
+            for p in range(dU):
+                s += K[p, i] * M[p, j] + Qyy[dX + p, i] * K[p, j]
+            Vxx[i, j] = s
+        s = Qy[i]
+        for p in range(dU):
+            s += K[p, i] * m[p] + Qyy[dX + p, i] * k[p]
+        Vx[i] = s
+    for i in range(dX):
+        for j in range(i):
+            Vxx[i, j] = Vxx[j, i]
+    return d1, d2
+
+
+@nb.njit(cache=True)
 def riccati_step(Vxx, Vx, F, f, C, c, reg, H, use_hessian, noise_u, u_nom, lower, upper, use_box, K, k, Quu_out,
                  ws):
     """One step of the backward pass at time t.
@@ -283,35 +320,8 @@ def riccati_step(Vxx, Vx, F, f, C, c, reg, H, use_hessian, noise_u, u_nom, lower
                 K[i, j] = -rhs[a, j] if free[i] else 0.0
             if free[i]:
                 a += 1
-    # Value update in the form that holds for any (K, k), e.g. clamped or regularised gains:
-    # Vxx = Qxx + Kᵀ(Quu K + Qux) + Quxᵀ K,  Vx = Qx + Kᵀ(Quu k + Qu) + Quxᵀ k  (unregularised Quu).
-    d1 = 0.0
-    d2 = 0.0
-    for i in range(dU):
-        s = Qy[dX + i]
-        for p in range(dU):
-            s += Qyy[dX + i, dX + p] * k[p]
-        m[i] = s
-        d1 += k[i] * Qy[dX + i]
-        d2 += 0.5 * k[i] * (s - Qy[dX + i])
-        for j in range(dX):
-            s = Qyy[dX + i, j]
-            for p in range(dU):
-                s += Qyy[dX + i, dX + p] * K[p, j]
-            M[i, j] = s
-    for i in range(dX):
-        for j in range(i, dX):
-            s = Qyy[i, j]
-            for p in range(dU):
-                s += K[p, i] * M[p, j] + Qyy[dX + p, i] * K[p, j]
-            Vxx[i, j] = s
-        s = Qy[i]
-        for p in range(dU):
-            s += K[p, i] * m[p] + Qyy[dX + p, i] * k[p]
-        Vx[i] = s
-    for i in range(dX):
-        for j in range(i):
-            Vxx[i, j] = Vxx[j, i]
+    # the value update in the form that holds for any (K, k), e.g. clamped or regularised gains
+    d1, d2 = value_update(Qyy, Qy, K, k, Vxx, Vx, m, M)
     return True, d1, d2
 
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from gps_agents.riccati import box_qp, cholesky_lower, cholesky_solve
+from gps_agents.riccati import box_qp, cholesky_lower, cholesky_solve, value_update
 
 _BLAS_MIN_DIM = 12  # as in gps_agents.riccati: BLAS pays off from about this size
 
@@ -202,42 +202,6 @@ def _gains(Qyy, Qy, dX, reg, lower, upper, use_box, K, k, Quu_out, L, rhs, m, bo
 
 
 @nb.njit(cache=True)
-def _value(Qyy, Qy, K, k, Vxx, Vx, m, M):
-    """V at t for any (K, k), with the unregularised Q: Vxx = Qxx + Kᵀ(Quu K + Qux) + Quxᵀ K,
-    Vx = Qx + Kᵀ(Quu k + Qu) + Quxᵀ k. :return: (kᵀQ_u, ½ kᵀQ_uu k)."""
-    dX = Vxx.shape[0]
-    dU = k.shape[0]
-    d1 = 0.0
-    d2 = 0.0
-    for i in range(dU):
-        s = Qy[dX + i]
-        for p in range(dU):
-            s += Qyy[dX + i, dX + p] * k[p]
-        m[i] = s
-        d1 += k[i] * Qy[dX + i]
-        d2 += 0.5 * k[i] * (s - Qy[dX + i])
-        for j in range(dX):
-            s = Qyy[dX + i, j]
-            for p in range(dU):
-                s += Qyy[dX + i, dX + p] * K[p, j]
-            M[i, j] = s
-    for i in range(dX):
-        for j in range(i, dX):
-            s = Qyy[i, j]
-            for p in range(dU):
-                s += K[p, i] * M[p, j] + Qyy[dX + p, i] * K[p, j]
-            Vxx[i, j] = s
-        s = Qy[i]
-        for p in range(dU):
-            s += K[p, i] * m[p] + Qyy[dX + p, i] * k[p]
-        Vx[i] = s
-    for i in range(dX):
-        for j in range(i):
-            Vxx[i, j] = Vxx[j, i]
-    return d1, d2
-
-
-@nb.njit(cache=True)
 def plan_backward(fx, fu, lx, lu, lxx, luu, lux, fxx, fux, fuu, use_hessian, noise_u, u_nom, lower, upper, use_box,
                   reg, K, k, Quu, dV):
     """Backward pass t = T-1 … 0 (V_T = 0) in deviation coordinates around the nominal trajectory.
@@ -295,7 +259,7 @@ def plan_backward(fx, fu, lx, lu, lxx, luu, lux, fxx, fux, fuu, use_hessian, noi
         _q_function(Vxx, Vx, F, C, c, use_hessian and not last, fxx, fux, fuu, t, noise_u, un, VF, Qyy, Qy)
         if not _gains(Qyy, Qy, dX, reg, lo, hi, use_box, Kt, kt, Qt, L, rhs, m, box_work, free):
             return t
-        d1, d2 = _value(Qyy, Qy, Kt, kt, Vxx, Vx, m, M)
+        d1, d2 = value_update(Qyy, Qy, Kt, kt, Vxx, Vx, m, M)
         dV[0] += d1
         dV[1] += d2
         for a in range(dU):
