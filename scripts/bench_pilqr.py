@@ -177,6 +177,14 @@ def report(env_ids: list[str]) -> None:
         lines.append(f"| {env_id} | {'**met**' if better else '**not met**'}: {finals['pilqr'].mean():.4g} vs "
                      f"{finals['lqr_flm'].mean():.4g} | {'**met**' if ratio >= 5 else '**not met**'}: target {target:.4g}; "
                      f"PI2 {reach['pi2']:.0f}, PILQR {reach['pilqr']:.0f} episodes/cond → {ratio:.1f}× |")
+    if "gps/Plug-v0" in present:
+        rollout = {a: curve(load_runs("gps/Plug-v0", a), "sample_success")[1][:, -1] for a in ("pilqr", "lqr_flm")}
+        met = bool(np.all(rollout["pilqr"] == 1.0))
+        lines += ["", "| Plug: PILQR's rollout success at the end is 100 % | LQR-FLM beside it |", "|---|---|",
+                  f"| {'**met**' if met else '**not met**'}: {mean_std(rollout['pilqr'])} (per seed "
+                  f"{', '.join(f'{v:.2f}' for v in rollout['pilqr'])}) | {mean_std(rollout['lqr_flm'])} |"]
+    lines += ["", "PI2's final cost is what it reaches within its budget (the episodes/cond column), not a converged "
+              "value: on these machines 5 seeds × 4 envs of PI2 took most of the session."]
     (ROOT / "results" / "pilqr.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
