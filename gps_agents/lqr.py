@@ -26,7 +26,10 @@ from typing import NamedTuple
 import numpy as np
 
 from gps_agents.linear_gaussian import LinearGaussianController, symmetrize
-from gps_agents.riccati import backward_batch
+from gps_agents.riccati import backward_batch, backward_batch_parallel
+
+#: batches at least this large run on numba's threads (smaller ones: a pool wake-up costs more than it saves)
+PARALLEL_MIN_BATCH = 8
 
 
 class BackwardResult(NamedTuple):
@@ -111,8 +114,8 @@ def backward_pass(
     Vx = np.zeros((B, T, dX))
     dV = np.zeros((B, 2))
     status = np.empty(B, dtype=np.int64)
-    backward_batch(Fb, fb, Cb, cb, regb, H, use_hessian, noise_u, u_nom, lower, upper, use_box, K, k, Quu, Vxx, Vx, dV,
-                   status)
+    solve = backward_batch_parallel if B >= PARALLEL_MIN_BATCH else backward_batch
+    solve(Fb, fb, Cb, cb, regb, H, use_hessian, noise_u, u_nom, lower, upper, use_box, K, k, Quu, Vxx, Vx, dV, status)
     return BackwardResult(
         K.reshape(*batch, T, dU, dX), k.reshape(*batch, T, dU), Quu.reshape(*batch, T, dU, dU),
         Vxx.reshape(*batch, T, dX, dX), Vx.reshape(*batch, T, dX), dV.reshape(*batch, 2), status.reshape(batch),

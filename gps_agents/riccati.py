@@ -357,10 +357,23 @@ def backward_batch(F, f, C, c, reg, H, use_hessian, noise_u, u_nom, lower, upper
                    status):
     """:func:`backward_loop` over a leading batch axis (conditions), in one call.
 
-    Serial on purpose: a numba thread pool (prange) costs milliseconds per call to wake on a busy
-    2-core machine, more than the whole pass at these sizes, and contends with BLAS threads.
+    Serial: a numba thread pool (prange) costs milliseconds per call to wake on a busy 2-core machine, more
+    than a few passes at these sizes, and contends with BLAS threads; :func:`backward_batch_parallel` is the
+    choice for large batches.
     """
     for b in range(F.shape[0]):
+        status[b] = backward_loop(
+            F[b], f[b], C[b], c[b], reg[b], H[b], use_hessian, noise_u, u_nom[b], lower[b], upper[b], use_box,
+            K[b], k[b], Quu[b], Vxx[b], Vx[b], dV[b],
+        )
+
+
+@nb.njit(cache=True, parallel=True)
+def backward_batch_parallel(F, f, C, c, reg, H, use_hessian, noise_u, u_nom, lower, upper, use_box, K, k, Quu, Vxx, Vx,
+                            dV, status):
+    """:func:`backward_batch` with the problems spread over numba's threads (each has its own workspace), for
+    batches large enough that the pool's wake-up is small beside the work."""
+    for b in nb.prange(F.shape[0]):
         status[b] = backward_loop(
             F[b], f[b], C[b], c[b], reg[b], H[b], use_hessian, noise_u, u_nom[b], lower[b], upper[b], use_box,
             K[b], k[b], Quu[b], Vxx[b], Vx[b], dV[b],
