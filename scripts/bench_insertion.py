@@ -210,7 +210,13 @@ def report(env_ids: list[str], iteration_targets: dict[str, int]) -> None:
               "ratios compare two phases of the same process. One process, runs in sequence. 'Success' is the "
               "deterministic (noise-free) controller of every training "
               "condition inserting the peg (the env's `is_success`), evaluated after each iteration; the sample "
-              "columns are the noisy training episodes.", ""]
+              "columns are the noisy training episodes.", "",
+              "The `lqr_flm_prior` runs were re-made at commit 8b46e4e (--variants lqr_flm_prior), after sampling "
+              "became 3.6× faster (no per-step deep copies in the VecEnv, leaner env.step) and the dynamics fit 3× "
+              "faster: their episodes to success came out identical to the earlier runs, their update/sampling ratio "
+              "rose from 0.55 (2-D) / 0.89 (3-D) because the sampling it is measured against shrank more than the "
+              "update. The other variants' runs are the earlier ones (slower sampler), so their ratios are not "
+              "comparable with lqr_flm_prior's.", ""]
     fig, axes = plt.subplots(2, len(env_ids), figsize=(6 * len(env_ids), 7), squeeze=False)
     for col, env_id in enumerate(env_ids):
         target = iteration_targets[env_id]
