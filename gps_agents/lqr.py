@@ -28,8 +28,9 @@ import numpy as np
 from gps_agents.linear_gaussian import LinearGaussianController, symmetrize
 from gps_agents.riccati import backward_batch, backward_batch_parallel
 
-#: batches at least this large run on numba's threads (smaller ones: a pool wake-up costs more than it saves)
-PARALLEL_MIN_BATCH = 8
+#: batches at least this large run on numba's threads (LQR-FLM's 4 conditions at dX=26: 7.9 -> 4.4 ms; a single
+#: problem stays serial, where a pool wake-up costs more than it saves)
+PARALLEL_MIN_BATCH = 4
 
 
 class BackwardResult(NamedTuple):

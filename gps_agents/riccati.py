@@ -359,7 +359,7 @@ def backward_batch(F, f, C, c, reg, H, use_hessian, noise_u, u_nom, lower, upper
 
     Serial: a numba thread pool (prange) costs milliseconds per call to wake on a busy 2-core machine, more
     than a few passes at these sizes, and contends with BLAS threads; :func:`backward_batch_parallel` is the
-    choice for large batches.
+    choice for batches of several problems.
     """
     for b in range(F.shape[0]):
         status[b] = backward_loop(
