@@ -39,7 +39,6 @@ gps/DoubleIntegrator-v0:
 
 gps/Plug-v0:
   <<: *pilqr-defaults
-  n_timesteps: 320000         # 40 iterations: the rollout success was still rising at 20 (0.86)
 
 gps/Pusher-v0:
   <<: *pilqr-defaults
