@@ -5,6 +5,7 @@ import pytest
 import scipy.linalg
 import scipy.optimize
 
+from gps_agents.box_qp import box_qp
 from gps_agents.linear_gaussian import LinearGaussianController
 from gps_agents.lqr import (
     anchor_surrogate,
@@ -14,7 +15,6 @@ from gps_agents.lqr import (
     forward_pass,
     trajectory_kl,
 )
-from gps_agents.riccati import box_qp
 
 
 def random_spd(rng, n, scale=1.0, jitter=0.5):

@@ -61,7 +61,7 @@ def test_niw_estimate_matches_an_explicit_sum_and_its_limits():
 def test_gmm_prior_lets_few_samples_fit_what_needs_many():
     """With 3 samples of a 5-D regression, the prior from earlier trajectories makes the fit accurate."""
     rng = np.random.default_rng(2)
-    X, U, A, B, _ = linear_system_samples(rng, N=40, T=12, noise=1e-3)
+    X, U, A, _B, _ = linear_system_samples(rng, N=40, T=12, noise=1e-3)
     prior = GMMPrior(max_clusters=2, min_samples_per_cluster=20, max_samples=40, seed=0)
     prior.update(X[:37], U[:37])
     few_X, few_U = X[37:], U[37:]

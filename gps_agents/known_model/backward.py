@@ -23,9 +23,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from gps_agents.riccati import box_qp, cholesky_lower, cholesky_solve, value_update
-
-_BLAS_MIN_DIM = 12  # as in gps_agents.riccati: BLAS pays off from about this size
+from gps_agents.box_qp import box_gains
+from gps_agents.riccati import add_control_noise, q_quadratic, symmetrize_in_place, value_update
 
 
 @nb.njit(cache=True)
@@ -70,27 +69,7 @@ def _q_function(Vxx, Vx, F, C, c, use_hessian, fxx, fux, fuu, t, noise_u, u_nom,
     dX = Vxx.shape[0]
     n = C.shape[0]
     dU = n - dX
-    if n >= _BLAS_MIN_DIM:
-        np.dot(Vxx, F, VF)
-        np.dot(F.T, VF, Qyy)
-        for i in range(n):
-            for j in range(n):
-                Qyy[i, j] += C[i, j]
-    else:
-        # Scalar accumulators (the sums run over p in riccati_step's order, so the results are the same):
-        # accumulating into the arrays instead makes every add wait for the previous store.
-        for i in range(dX):
-            for j in range(n):
-                s = 0.0
-                for p in range(dX):
-                    s += Vxx[i, p] * F[p, j]
-                VF[i, j] = s
-        for i in range(n):
-            for j in range(n):
-                s = C[i, j]
-                for p in range(dX):
-                    s += F[p, i] * VF[p, j]
-                Qyy[i, j] = s
+    q_quadratic(Vxx, F, C, VF, Qyy)
     if use_hessian:
         for i in range(dX):
             for j in range(dX):
@@ -117,88 +96,8 @@ def _q_function(Vxx, Vx, F, C, c, use_hessian, fxx, fux, fuu, t, noise_u, u_nom,
         for p in range(dX):
             s += F[p, i] * Vx[p]
         Qy[i] = s
-    for j in range(noise_u.shape[0]):
-        if noise_u[j] > 0.0:
-            g = 0.0
-            for p in range(dX):
-                g += F[p, dX + j] * VF[p, dX + j]
-            g *= noise_u[j]
-            Qyy[dX + j, dX + j] += g
-            Qy[dX + j] += g * u_nom[j]
-    for i in range(n):
-        for j in range(i):
-            s = 0.5 * (Qyy[i, j] + Qyy[j, i])
-            Qyy[i, j] = s
-            Qyy[j, i] = s
-
-
-@nb.njit(cache=True)
-def _gains(Qyy, Qy, dX, reg, lower, upper, use_box, K, k, Quu_out, L, rhs, m, box_work, free):
-    """K, k minimising Q over δu with Q_uu + μI (``k`` holds the box QP's warm start on entry).
-
-    Without limits Q_uu + μI must be positive definite. With limits the box QP decides: the
-    unconstrained Newton step is kept when Q_uu + μI is positive definite and the step lies inside the
-    box (as in ``riccati_step``); otherwise the box QP runs, and only its free block must be positive
-    definite (Tassa et al. 2014). Clamped actions get no feedback.
-    """
-    dU = Qy.shape[0] - dX
-    for i in range(dU):
-        for j in range(dU):
-            Quu_out[i, j] = Qyy[dX + i, dX + j]
-        Quu_out[i, i] += reg
-        m[i] = k[i]
-    pd = cholesky_lower(Quu_out, L, dU)
-    if not pd and not use_box:
-        return False
-    for i in range(dU):
-        for j in range(dX):
-            rhs[i, j] = Qyy[dX + i, j]
-        rhs[i, dX] = Qy[dX + i]
-    for i in range(dU):
-        for j in range(dX + 1):
-            if not np.isfinite(rhs[i, j]):
-                return False
-    inside = False
-    if pd:
-        cholesky_solve(L, rhs, dU, dX + 1)
-        inside = True
-        for i in range(dU):
-            k[i] = -rhs[i, dX]
-            for j in range(dX):
-                K[i, j] = -rhs[i, j]
-            inside = inside and lower[i] <= k[i] <= upper[i]
-    if not use_box or inside:
-        return True
-    for i in range(dU):
-        k[i] = m[i]
-    if not box_qp(Quu_out, Qy[dX:], lower, upper, k, free, box_work):
-        return False
-    nf = 0
-    for i in range(dU):
-        if free[i]:
-            for j in range(dX):
-                rhs[nf, j] = Qyy[dX + i, j]
-            nf += 1
-    Hf = box_work[:, :dU]
-    a = 0
-    for i in range(dU):  # the free block of Q_uu + μI
-        if free[i]:
-            b = 0
-            for j in range(dU):
-                if free[j]:
-                    Hf[a, b] = Quu_out[i, j]
-                    b += 1
-            a += 1
-    if not cholesky_lower(Hf, L, nf):  # box_qp checked it; kept for safety against its early exits
-        return False
-    cholesky_solve(L, rhs, nf, dX)
-    a = 0
-    for i in range(dU):
-        for j in range(dX):
-            K[i, j] = -rhs[a, j] if free[i] else 0.0
-        if free[i]:
-            a += 1
-    return True
+    add_control_noise(Qyy, Qy, F, VF, noise_u, u_nom, dX)
+    symmetrize_in_place(Qyy)
 
 
 @nb.njit(cache=True)
@@ -257,7 +156,7 @@ def plan_backward(fx, fu, lx, lu, lxx, luu, lux, fxx, fux, fuu, use_hessian, noi
                 C[dX + a, dX + b] = luu[t, a, b]
             lo[a], hi[a], un[a], kt[a] = lower[t, a], upper[t, a], u_nom[t, a], k[t, a]
         _q_function(Vxx, Vx, F, C, c, use_hessian and not last, fxx, fux, fuu, t, noise_u, un, VF, Qyy, Qy)
-        if not _gains(Qyy, Qy, dX, reg, lo, hi, use_box, Kt, kt, Qt, L, rhs, m, box_work, free):
+        if not box_gains(Qyy, Qy, dX, reg, lo, hi, use_box, Kt, kt, Qt, L, rhs, m, box_work, free, True):
             return t
         d1, d2 = value_update(Qyy, Qy, Kt, kt, Vxx, Vx, m, M)
         dV[0] += d1
