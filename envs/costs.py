@@ -147,7 +147,7 @@ def ee_point_cost(
     k = targets.shape[0]
     N, K, dX = X.shape
     if not derivatives and N == 1 and K == 1:  # env.step's case: plain floats, a third of the numpy path's time
-        return np.array([[one_step_ee_cost(X[0, 0], U[0, 0], point_index, targets, float(np.asarray(time_weights)[0]),
+        return np.array([[_one_step_ee_cost(X[0, 0], U[0, 0], point_index, targets, float(np.asarray(time_weights)[0]),
                                             action_weights, l1, l2, alpha, point_weights, penalty)]])
     dU = U.shape[2]
     sl = slice(point_index, point_index + 3 * k)
@@ -171,7 +171,7 @@ def ee_point_cost(
     return CostTerms(l, lx, wu * U, lxx, luu, np.zeros((N, K, dU, dX)))
 
 
-def one_step_ee_cost(x, u, point_index, targets, time_weight, action_weights, l1, l2, alpha, point_weights, penalty):
+def _one_step_ee_cost(x, u, point_index, targets, time_weight, action_weights, l1, l2, alpha, point_weights, penalty):
     """:func:`ee_point_cost`'s l for one state and action, in Python floats (the same sums, same order of terms)."""
     n = targets.size
     d = (x[point_index:point_index + n] - targets.ravel()).tolist()

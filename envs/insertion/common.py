@@ -25,7 +25,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from envs.costs import ee_point_cost, one_step_ee_cost
+from envs.costs import ee_point_cost
 from envs.mujoco_base import MujocoTrajectoryEnv
 
 OBSERVATIONS = ("state", "blind")
@@ -97,6 +97,8 @@ class InsertionEnv(MujocoTrajectoryEnv):
         self.targets = np.stack([self.hole_floor, self.hole_floor + self.peg_length * UP])
         self.l1, self.l2, self.alpha = float(l1), float(l2), float(alpha)
         self.final_multiplier = float(final_multiplier)
+        #: w_t of every step (a table, so the one-step cost of env.step indexes it instead of computing it)
+        self._time_weights = np.where(np.arange(self.horizon) == self.horizon - 1, self.final_multiplier, 1.0)
         self.action_weights = np.broadcast_to(np.asarray(action_weights, dtype=np.float64), (self.model.nu,)).copy()
         self.point_weights = np.broadcast_to(np.asarray(point_weights, dtype=np.float64), (2, 3)).copy()
         self.penalty = penalty
@@ -115,13 +117,8 @@ class InsertionEnv(MujocoTrajectoryEnv):
 
     # ----------------------------------------------------------------- cost and success
     def _cost_terms(self, X, U, t, derivatives):
-        if not derivatives and X.shape[0] == 1 and X.shape[1] == 1:  # env.step's case, without the array plumbing
-            wt1 = self.final_multiplier if int(t[0]) == self.horizon - 1 else 1.0
-            return np.array([[one_step_ee_cost(X[0, 0], U[0, 0], self.point_index, self.targets, wt1, self.action_weights,
-                                               self.l1, self.l2, self.alpha, self.point_weights, self.penalty)]])
-        wt = np.where(np.asarray(t) == self.horizon - 1, self.final_multiplier, 1.0)
-        return ee_point_cost(X, U, self.point_index, self.targets, wt, self.action_weights, self.l1, self.l2,
-                             self.alpha, self.point_weights, self.penalty, derivatives)
+        return ee_point_cost(X, U, self.point_index, self.targets, self._time_weights[t], self.action_weights, self.l1,
+                             self.l2, self.alpha, self.point_weights, self.penalty, derivatives)
 
     def tip_in_hole(self, X: np.ndarray) -> np.ndarray:
         """The success rule on states ``(..., dX)``: tip inside the opening, ≤ ``success_depth`` above the floor."""
