@@ -51,6 +51,22 @@ def new_step_multiplier(predicted: float, actual: float, step_mult: float, min_m
     return float(min(max(new_mult * step_mult, min_step_mult), max_step_mult))
 
 
+def dynamics_hyperparameters(dynamics_prior, prior_max_clusters, prior_min_samples_per_cluster, prior_max_samples,
+                             prior_strength, prior_em_iterations, prior_max_points, dynamics_regularization,
+                             initial_eta) -> dict[str, Any]:
+    """The dynamics-fit and dual hyperparameters every fitted-model agent (LQR-FLM, PILQR) saves, checked
+    and as JSON types; the arguments are LQRFLM's of the same names."""
+    if dynamics_prior not in ("gmm", None):
+        raise ValueError(f"dynamics_prior must be 'gmm' or None, got {dynamics_prior!r}.")
+    return {
+        "dynamics_prior": dynamics_prior, "prior_max_clusters": int(prior_max_clusters),
+        "prior_min_samples_per_cluster": int(prior_min_samples_per_cluster),
+        "prior_max_samples": int(prior_max_samples), "prior_strength": float(prior_strength),
+        "prior_em_iterations": int(prior_em_iterations), "prior_max_points": prior_max_points,
+        "dynamics_regularization": float(dynamics_regularization), "initial_eta": float(initial_eta),
+    }
+
+
 class LQRFLM(LocalControllerAlgorithm):
     """LQR-FLM: local TVLG controllers improved through dynamics fitted from samples.
 
@@ -127,18 +143,14 @@ class LQRFLM(LocalControllerAlgorithm):
         device: th.device | str = "cpu",
         _init_setup_model: bool = True,
     ) -> None:
-        if dynamics_prior not in ("gmm", None):
-            raise ValueError(f"dynamics_prior must be 'gmm' or None, got {dynamics_prior!r}.")
         if kl_step <= 0:
             raise ValueError(f"kl_step must be positive, got {kl_step}.")
         hyper = {
             "kl_step": float(kl_step), "min_step_mult": float(min_step_mult), "max_step_mult": float(max_step_mult),
-            "min_mult": float(min_mult), "max_mult": float(max_mult), "dynamics_prior": dynamics_prior,
-            "prior_max_clusters": int(prior_max_clusters),
-            "prior_min_samples_per_cluster": int(prior_min_samples_per_cluster),
-            "prior_max_samples": int(prior_max_samples), "prior_strength": float(prior_strength),
-            "prior_em_iterations": int(prior_em_iterations), "prior_max_points": prior_max_points,
-            "dynamics_regularization": float(dynamics_regularization), "initial_eta": float(initial_eta),
+            "min_mult": float(min_mult), "max_mult": float(max_mult),
+            **dynamics_hyperparameters(dynamics_prior, prior_max_clusters, prior_min_samples_per_cluster,
+                                       prior_max_samples, prior_strength, prior_em_iterations, prior_max_points,
+                                       dynamics_regularization, initial_eta),
         }
         self._cost_env = None
         super().__init__(policy, env, num_samples, init, init_var, init_stiffness, init_stiffness_vel, init_final_weight,

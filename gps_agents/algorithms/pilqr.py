@@ -33,7 +33,7 @@ import torch as th
 from stable_baselines3.common.vec_env import VecEnv
 
 from gps_agents.algorithms.local_base import LocalControllerAlgorithm
-from gps_agents.algorithms.lqr_flm import LQRFLM
+from gps_agents.algorithms.lqr_flm import LQRFLM, dynamics_hyperparameters
 from gps_agents.linear_gaussian import stack_controllers
 from gps_agents.local.kl_step import kl_constrained_step, stack_dynamics
 from gps_agents.local.per_step_kl import per_step_kl_step
@@ -146,8 +146,6 @@ class PILQR(LQRFLM):
         device: th.device | str = "cpu",
         _init_setup_model: bool = True,
     ) -> None:
-        if dynamics_prior not in ("gmm", None):
-            raise ValueError(f"dynamics_prior must be 'gmm' or None, got {dynamics_prior!r}.")
         if step_rule not in STEP_RULES:
             raise ValueError(f"Unknown step_rule {step_rule!r}; choose one of {STEP_RULES}.")
         if not 0 < res_ratio_inc <= res_ratio_dec:
@@ -166,11 +164,9 @@ class PILQR(LQRFLM):
             "res_ratio_dec": float(res_ratio_dec), "res_ratio_inc": float(res_ratio_inc),
             "cons_per_step": bool(cons_per_step), "kl_threshold": float(kl_threshold),
             "covariance_damping": float(covariance_damping), "min_temperature": float(min_temperature),
-            "dynamics_prior": dynamics_prior, "prior_max_clusters": int(prior_max_clusters),
-            "prior_min_samples_per_cluster": int(prior_min_samples_per_cluster),
-            "prior_max_samples": int(prior_max_samples), "prior_strength": float(prior_strength),
-            "prior_em_iterations": int(prior_em_iterations), "prior_max_points": prior_max_points,
-            "dynamics_regularization": float(dynamics_regularization), "initial_eta": float(initial_eta),
+            **dynamics_hyperparameters(dynamics_prior, prior_max_clusters, prior_min_samples_per_cluster,
+                                       prior_max_samples, prior_strength, prior_em_iterations, prior_max_points,
+                                       dynamics_regularization, initial_eta),
         }
         self._cost_env = None
         # LQRFLM's constructor fixes LQR-FLM's own hyperparameters, so go to the shared base directly
