@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from envs.mjcf import fmt_vector, look_at
+
 OBSERVATIONS = ("state", "blind")
 JOINTS = ("shoulder_pan", "shoulder_lift", "upper_arm_roll", "elbow_flex", "wrist_flex", "wrist_roll")
 PR2_GAINS = np.array([3.09, 1.08, 0.393, 0.674, 0.152, 0.098])  #: the PR2 gains of these joints (no forearm roll)
@@ -120,19 +122,6 @@ XML = """
 """
 
 
-def _look_at(pos, target) -> np.ndarray:
-    """MuJoCo ``xyaxes`` of a camera at ``pos`` looking at ``target`` with world z up."""
-    forward = np.asarray(target, float) - np.asarray(pos, float)
-    right = np.cross(forward, [0.0, 0.0, 1.0])
-    right /= np.linalg.norm(right)
-    up = np.cross(right, forward)
-    return np.concatenate([right, up / np.linalg.norm(up)])
-
-
-def _fmt(v) -> str:
-    return " ".join(f"{float(a):.6g}" for a in v)
-
-
 def door_xml(torque_limits=None, door_mass: float = DOOR_MASS, hinge_damping: float = HINGE_DAMPING,
              grip_press: float = GRIP_PRESS, solref: float = 0.02, solimp=SOLIMP, width: int = 480,
              height: int = 480) -> str:
@@ -149,8 +138,8 @@ def door_xml(torque_limits=None, door_mass: float = DOOR_MASS, hinge_damping: fl
                            for j, lim in zip(JOINTS, limits, strict=True))
     fmt = dict(
         width=width, height=height, armature=ARMATURE, solref=solref,
-        solimp=" ".join(str(float(v)) for v in solimp), cam_pos=_fmt(CAMERA_POS),
-        cam_xyaxes=_fmt(_look_at(CAMERA_POS, CAMERA_TARGET)),
+        solimp=" ".join(str(float(v)) for v in solimp), cam_pos=fmt_vector(CAMERA_POS),
+        cam_xyaxes=fmt_vector(look_at(CAMERA_POS, CAMERA_TARGET)),
         # the wall: its robot-side face is the door's robot-side face; 5 mm round the door
         wall_x=hx - DOOR_THICKNESS / 2 + wall_hx, wall_hx=wall_hx, wall_z=wall_top / 2, wall_hz=wall_top / 2,
         wall_side_hy=wall_side_hy, wall_hinge_y=hy + DOOR_GAP + wall_side_hy,

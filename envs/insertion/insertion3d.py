@@ -54,6 +54,7 @@ from __future__ import annotations
 import numpy as np
 
 from envs.insertion.common import InsertionEnv
+from envs.mjcf import PR2_ARM, fmt_vector, look_at
 
 XML = """
 <mujoco model="insertion3d">
@@ -93,29 +94,7 @@ XML = """
     <geom name="chamfer_north" class="chamfer" pos="{hole_x} {ch_off} {ch_z}" euler="-{tilt} 0 0" size="{ch_l} {ch_t} {ch_h}"/>
     <geom name="chamfer_south" class="chamfer" pos="{hole_x} -{ch_off} {ch_z}" euler="{tilt} 0 0" size="{ch_l} {ch_t} {ch_h}"/>
     <site name="hole_bottom" pos="{hole_x} 0 -0.1" size="0.008" rgba="0.1 0.8 0.1 1"/>
-    <body name="base" pos="{base_x} {base_y} {base_z}">
-      <geom type="cylinder" fromto="0 0 -{base_z} 0 0 -0.1" size="0.07" rgba="0.3 0.3 0.33 1"/>
-      <body name="shoulder_pan_link">
-        <joint name="shoulder_pan" axis="0 0 1" damping="{d0}"/>
-        <geom class="arm" fromto="0 0 -0.12 0 0 0.12" size="0.08" mass="{m_pan}"/>
-        <body name="shoulder_lift_link" pos="0.1 0 0">
-          <joint name="shoulder_lift" axis="0 1 0" damping="{d1}"/>
-          <geom class="arm" fromto="0 -0.07 0 0 0.07 0" size="0.07" mass="{m_lift}"/>
-          <body name="upper_arm_roll_link">
-            <joint name="upper_arm_roll" axis="1 0 0" damping="{d2}"/>
-            <geom class="arm" fromto="0 0 0 {upper} 0 0" size="0.05" mass="{m_upper}"/>
-            <body name="elbow_flex_link" pos="{upper} 0 0">
-              <joint name="elbow_flex" axis="0 1 0" damping="{d3}"/>
-              <geom class="arm" fromto="0 -0.045 0 0 0.045 0" size="0.05" mass="{m_elbow}"/>
-              <body name="forearm_roll_link">
-                <joint name="forearm_roll" axis="1 0 0" damping="{d4}"/>
-                <geom class="arm" fromto="0 0 0 {forearm} 0 0" size="0.04" mass="{m_forearm}"/>
-                <body name="wrist_flex_link" pos="{forearm} 0 0">
-                  <joint name="wrist_flex" axis="0 1 0" damping="{d5}"/>
-                  <geom class="grip" fromto="0 -0.03 0 0 0.03 0" size="0.03" mass="{m_wrist}"/>
-                  <body name="wrist_roll_link">
-                    <joint name="wrist_roll" axis="1 0 0" damping="{d6}"/>
-                    <geom class="grip" fromto="0.02 0 0 {palm_end} 0 0" size="0.03" mass="{m_palm}"/>
+""" + PR2_ARM + """\
                     <geom class="grip" fromto="{palm_end} 0.03 0 {tool} 0.03 0" size="0.01" mass="{m_finger}"/>
                     <geom class="grip" fromto="{palm_end} -0.03 0 {tool} -0.03 0" size="0.01" mass="{m_finger}"/>
                     <body name="tool" pos="{tool} 0 0">
@@ -162,19 +141,6 @@ TEST_OFFSETS = np.array([[0.0, 0.0], [-0.1, 0.0], [0.1, 0.0], [0.0, -0.1], [0.0,
                          [-0.15, 0.0], [0.15, 0.0], [0.0, -0.15], [0.0, 0.15]])
 
 
-def _look_at(pos, target) -> np.ndarray:
-    """MuJoCo ``xyaxes`` of a camera at ``pos`` looking at ``target`` with world z up."""
-    forward = np.asarray(target, float) - np.asarray(pos, float)
-    right = np.cross(forward, [0.0, 0.0, 1.0])
-    right /= np.linalg.norm(right)
-    up = np.cross(right, forward)
-    return np.concatenate([right, up / np.linalg.norm(up)])
-
-
-def _fmt(v) -> str:
-    return " ".join(f"{float(a):.6g}" for a in v)
-
-
 def insertion3d_xml(clearance: float = 0.004, condim: int = 1, friction: float = 0.3, solref: float = 0.02,
                     solimp=SOLIMP, torque_limits=None, width: int = 480, height: int = 480) -> str:
     """The MJCF model of the 3-D task (see the module docstring for the figures)."""
@@ -202,8 +168,8 @@ def insertion3d_xml(clearance: float = 0.004, condim: int = 1, friction: float =
     motors = "\n    ".join(f'<motor name="{j}" joint="{j}" ctrlrange="{-lim:.6g} {lim:.6g}"/>'
                            for j, lim in zip(JOINTS, limits, strict=True))
     fmt = dict(width=width, height=height, armature=ARMATURE, condim=condim, friction=friction, solref=solref,
-               solimp=" ".join(str(float(v)) for v in solimp), cam_pos=_fmt(CAMERA_POS),
-               cam_xyaxes=_fmt(_look_at(CAMERA_POS, CAMERA_TARGET)),
+               solimp=" ".join(str(float(v)) for v in solimp), cam_pos=fmt_vector(CAMERA_POS),
+               cam_xyaxes=fmt_vector(look_at(CAMERA_POS, CAMERA_TARGET)),
                hole_x=HOLE_X, half=half, base_x=BASE[0], base_y=BASE[1], base_z=BASE[2], upper=UPPER_ARM, forearm=FOREARM,
                palm_end=TOOL - 0.07, tool=TOOL, peg_lo=-TIP_BELOW_GRIP + PEG_RADIUS,
                peg_hi=BASE_ABOVE_GRIP - PEG_RADIUS, peg_r=PEG_RADIUS, tip_below=TIP_BELOW_GRIP,

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from envs.mjcf import PR2_ARM, fmt_vector, look_at
+
 OBSERVATIONS = ("state", "blind")
 JOINTS = ("shoulder_pan", "shoulder_lift", "upper_arm_roll", "elbow_flex", "forearm_roll", "wrist_flex", "wrist_roll")
 PR2_GAINS = np.array([3.09, 1.08, 0.393, 0.674, 0.111, 0.152, 0.098])
@@ -66,29 +68,7 @@ XML = """
     <geom name="cover_right" type="box" pos="{cover_x} -0.0275 {outlet_z}" size="0.001 0.0075 0.019" rgba="0.98 0.98 0.96 1"/>
     <site name="hole_left" pos="{target_x} {hole_y} {outlet_z}" size="0.0015" rgba="0.1 0.8 0.1 1"/>
     <site name="hole_right" pos="{target_x} -{hole_y} {outlet_z}" size="0.0015" rgba="0.1 0.8 0.1 1"/>
-    <body name="base" pos="{base_x} {base_y} {base_z}">
-      <geom type="cylinder" fromto="0 0 -{base_z} 0 0 -0.1" size="0.07" rgba="0.3 0.3 0.33 1"/>
-      <body name="shoulder_pan_link">
-        <joint name="shoulder_pan" axis="0 0 1" damping="{d0}"/>
-        <geom class="arm" fromto="0 0 -0.12 0 0 0.12" size="0.08" mass="{m_pan}"/>
-        <body name="shoulder_lift_link" pos="0.1 0 0">
-          <joint name="shoulder_lift" axis="0 1 0" damping="{d1}"/>
-          <geom class="arm" fromto="0 -0.07 0 0 0.07 0" size="0.07" mass="{m_lift}"/>
-          <body name="upper_arm_roll_link">
-            <joint name="upper_arm_roll" axis="1 0 0" damping="{d2}"/>
-            <geom class="arm" fromto="0 0 0 {upper} 0 0" size="0.05" mass="{m_upper}"/>
-            <body name="elbow_flex_link" pos="{upper} 0 0">
-              <joint name="elbow_flex" axis="0 1 0" damping="{d3}"/>
-              <geom class="arm" fromto="0 -0.045 0 0 0.045 0" size="0.05" mass="{m_elbow}"/>
-              <body name="forearm_roll_link">
-                <joint name="forearm_roll" axis="1 0 0" damping="{d4}"/>
-                <geom class="arm" fromto="0 0 0 {forearm} 0 0" size="0.04" mass="{m_forearm}"/>
-                <body name="wrist_flex_link" pos="{forearm} 0 0">
-                  <joint name="wrist_flex" axis="0 1 0" damping="{d5}"/>
-                  <geom class="grip" fromto="0 -0.03 0 0 0.03 0" size="0.03" mass="{m_wrist}"/>
-                  <body name="wrist_roll_link">
-                    <joint name="wrist_roll" axis="1 0 0" damping="{d6}"/>
-                    <geom class="grip" fromto="0.02 0 0 {palm_end} 0 0" size="0.03" mass="{m_palm}"/>
+""" + PR2_ARM + """\
                     <geom class="grip" fromto="{palm_end} {finger_y} 0 {tool} {finger_y} 0" size="0.008" mass="{m_finger}"/>
                     <geom class="grip" fromto="{palm_end} -{finger_y} 0 {tool} -{finger_y} 0" size="0.008" mass="{m_finger}"/>
                     <body name="plug" pos="{tool} 0 0">
@@ -117,19 +97,6 @@ XML = """
 """
 
 
-def _look_at(pos, target) -> np.ndarray:
-    """MuJoCo ``xyaxes`` of a camera at ``pos`` looking at ``target`` with world z up."""
-    forward = np.asarray(target, float) - np.asarray(pos, float)
-    right = np.cross(forward, [0.0, 0.0, 1.0])
-    right /= np.linalg.norm(right)
-    up = np.cross(right, forward)
-    return np.concatenate([right, up / np.linalg.norm(up)])
-
-
-def _fmt(v) -> str:
-    return " ".join(f"{float(a):.6g}" for a in v)
-
-
 def plug_xml(clearance: float = 0.00025, condim: int = 1, friction: float = 0.3, solref: float = 0.02, solimp=SOLIMP,
              torque_limits=None, width: int = 480, height: int = 480) -> str:
     """The MJCF model of the plug task (see the module docstring for the figures)."""
@@ -144,8 +111,8 @@ def plug_xml(clearance: float = 0.00025, condim: int = 1, friction: float = 0.3,
     hx, hy, hz = HOUSING
     fmt = dict(
         width=width, height=height, armature=ARMATURE, condim=condim, friction=friction, solref=solref,
-        solimp=" ".join(str(float(v)) for v in solimp), cam_pos=_fmt(CAMERA_POS),
-        cam_xyaxes=_fmt(_look_at(CAMERA_POS, CAMERA_TARGET)),
+        solimp=" ".join(str(float(v)) for v in solimp), cam_pos=fmt_vector(CAMERA_POS),
+        cam_xyaxes=fmt_vector(look_at(CAMERA_POS, CAMERA_TARGET)),
         face_x=WALL_X + HOLE_DEPTH / 2, face_hx=HOLE_DEPTH / 2, extent=extent,
         top_z=OUTLET_Z + (half + extent) / 2, top_hz=(extent - half) / 2,
         bottom_z=OUTLET_Z - (half + extent) / 2, bottom_hz=(extent - half) / 2,
@@ -153,7 +120,7 @@ def plug_xml(clearance: float = 0.00025, condim: int = 1, friction: float = 0.3,
         divider_hy=hole_y - half, cover_x=WALL_X - 0.001, cover_top_z=OUTLET_Z + 0.031,
         cover_bottom_z=OUTLET_Z - 0.031, back_x=WALL_X + HOLE_DEPTH + 0.025, target_x=WALL_X + PIN_LENGTH, hole_y=hole_y,
         base_x=BASE[0], base_y=BASE[1], base_z=BASE[2], upper=UPPER_ARM, forearm=FOREARM, palm_end=TOOL - 0.06,
-        tool=TOOL, finger_y=hy / 2 + 0.008, housing_cx=hx / 2, housing_h=_fmt((hx / 2, hy / 2, hz / 2)),
+        tool=TOOL, finger_y=hy / 2 + 0.008, housing_cx=hx / 2, housing_h=fmt_vector((hx / 2, hy / 2, hz / 2)),
         pin_root=hx, pin_end=hx + PIN_LENGTH - PIN_RADIUS, pin_y=hole_y, pin_r=PIN_RADIUS, tip_x=hx + PIN_LENGTH,
         face_site_x=hx, motors=motors, **MASSES)
     fmt.update({f"d{i}": damping[i] for i in range(7)})
