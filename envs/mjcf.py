@@ -24,7 +24,7 @@ def fmt_vector(v) -> str:
 #: shoulder lift (y, 0.1 m out), upper-arm roll (x), the upper arm ``{upper}``, elbow flex (y), forearm roll
 #: (x), the forearm ``{forearm}``, wrist flex (y), wrist roll (x) and the palm to ``{palm_end}``; joint
 #: dampings ``{d0}``..``{d6}``, masses ``{m_pan}``..``{m_palm}``, the base at ``{base_x} {base_y} {base_z}``.
-#: The task adds the fingers and what the hand holds inside ``wrist_roll_link`` and closes the nine bodies.
+#: The task adds the fingers and one body the hand holds inside ``wrist_roll_link``, then :data:`PR2_ARM_END`.
 PR2_ARM = """    <body name="base" pos="{base_x} {base_y} {base_z}">
       <geom type="cylinder" fromto="0 0 -{base_z} 0 0 -0.1" size="0.07" rgba="0.3 0.3 0.33 1"/>
       <body name="shoulder_pan_link">
@@ -48,4 +48,22 @@ PR2_ARM = """    <body name="base" pos="{base_x} {base_y} {base_z}">
                   <body name="wrist_roll_link">
                     <joint name="wrist_roll" axis="1 0 0" damping="{d6}"/>
                     <geom class="grip" fromto="0.02 0 0 {palm_end} 0 0" size="0.03" mass="{m_palm}"/>
+"""
+
+#: Closes the body the hand holds (one level inside ``wrist_roll_link``), the arm's eight bodies and the world,
+#: then lists the actuators (``{motors}``) and ends the model.
+PR2_ARM_END = """                    </body>
+                  </body>
+                </body>
+              </body>
+            </body>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    {motors}
+  </actuator>
+</mujoco>
 """

@@ -54,7 +54,7 @@ from __future__ import annotations
 import numpy as np
 
 from envs.insertion.common import InsertionEnv
-from envs.mjcf import PR2_ARM, fmt_vector, look_at
+from envs.mjcf import PR2_ARM, PR2_ARM_END, fmt_vector, look_at
 
 XML = """
 <mujoco model="insertion3d">
@@ -102,21 +102,7 @@ XML = """
                             rgba="0.9 0.55 0.15 1"/>
                       <site name="peg_tip" pos="0 0 -{tip_below}" size="0.008" rgba="1 0.1 0.1 1"/>
                       <site name="peg_base" pos="0 0 {base_above}" size="0.008" rgba="1 0.9 0.1 1"/>
-                    </body>
-                  </body>
-                </body>
-              </body>
-            </body>
-          </body>
-        </body>
-      </body>
-    </body>
-  </worldbody>
-  <actuator>
-    {motors}
-  </actuator>
-</mujoco>
-"""
+""" + PR2_ARM_END
 
 JOINTS = ("shoulder_pan", "shoulder_lift", "upper_arm_roll", "elbow_flex", "forearm_roll", "wrist_flex", "wrist_roll")
 PR2_GAINS = np.array([3.09, 1.08, 0.393, 0.674, 0.111, 0.152, 0.098])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.mjcf import PR2_ARM, fmt_vector, look_at
+from envs.mjcf import PR2_ARM, PR2_ARM_END, fmt_vector, look_at
 
 OBSERVATIONS = ("state", "blind")
 JOINTS = ("shoulder_pan", "shoulder_lift", "upper_arm_roll", "elbow_flex", "forearm_roll", "wrist_flex", "wrist_roll")
@@ -80,21 +80,7 @@ XML = """
                       <site name="tip_left" pos="{tip_x} {pin_y} 0" size="0.0015" rgba="1 0.1 0.1 1"/>
                       <site name="tip_right" pos="{tip_x} -{pin_y} 0" size="0.0015" rgba="1 0.1 0.1 1"/>
                       <site name="plug_face" pos="{face_site_x} 0 0" size="0.0015" rgba="1 0.9 0.1 1"/>
-                    </body>
-                  </body>
-                </body>
-              </body>
-            </body>
-          </body>
-        </body>
-      </body>
-    </body>
-  </worldbody>
-  <actuator>
-    {motors}
-  </actuator>
-</mujoco>
-"""
+""" + PR2_ARM_END
 
 
 def plug_xml(clearance: float = 0.00025, condim: int = 1, friction: float = 0.3, solref: float = 0.02, solimp=SOLIMP,
