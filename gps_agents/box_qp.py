@@ -19,7 +19,7 @@ _BOX_ARMIJO = 0.1
 
 
 # ----------------------------------------------------------------------------- small dense helpers
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def cholesky_lower(A, L, n):
     """L Lᵀ = A[:n, :n] for symmetric A; False if A is not positive definite (or not finite)."""
     for i in range(n):
@@ -36,7 +36,7 @@ def cholesky_lower(A, L, n):
     return True
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def cholesky_solve(L, B, n, m):
     """Overwrite B[:n, :m] with A⁻¹ B given the lower Cholesky factor L of A (n × n)."""
     for col in range(m):
@@ -52,7 +52,7 @@ def cholesky_solve(L, B, n, m):
             B[i, col] = s / L[i, i]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _quadratic(H, g, x):
     n = g.shape[0]
     v = 0.0
@@ -65,7 +65,7 @@ def _quadratic(H, g, x):
 
 
 # ----------------------------------------------------------------------------- box QP
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def box_qp(H, g, lower, upper, x, free, work):
     """Projected-Newton solve of min ½ xᵀHx + gᵀx s.t. lower <= x <= upper (Tassa et al. 2014, boxQP).
 
@@ -148,7 +148,7 @@ def box_qp(H, g, lower, upper, x, free, work):
 # ----------------------------------------------------------------------------- one Riccati step
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def box_gains(Qyy, Qy, dX, reg, lower, upper, use_box, K, k, Quu_out, L, rhs, m, box_work, free, free_block_only):
     """K, k minimising Q over δu with Q_uu + μI (``k`` holds the box QP's warm start on entry).
 

@@ -14,7 +14,8 @@ leading batch axes (one per condition); a batch is solved by one call.
 * :func:`anchor_surrogate` — the KL-regularised surrogate (c − η log p̄(u|x)) / (η + ν) of LQR-FLM,
   MDGPS and PILQR (reference/gps_codebase.md §2.6); its LQR solution is the max-entropy controller
   N(K x + k, Q̃_uu⁻¹) given by :func:`controller_from_backward`.
-* :func:`forward_pass` — state-action marginals under a TVLG controller and linear-Gaussian dynamics.
+* :func:`state_marginals`, :func:`forward_pass` — state (state-action) marginals under a TVLG controller
+  and linear-Gaussian dynamics.
 * :func:`expected_cost` — the Laplace estimate E[l_t] under those marginals.
 * :func:`trajectory_kl` — KL(p_new(τ) ‖ p_old(τ)) for two controllers sharing dynamics and x_0.
 """
@@ -174,15 +175,23 @@ def surrogate_from_quadratic(C: np.ndarray, c: np.ndarray, M: np.ndarray, v: np.
             c * scale[..., None, None] + v * w[..., None, None])
 
 
-def forward_pass(
+class StateMarginals(NamedTuple):
+    """Gaussian marginals of the states x_t alone."""
+
+    mean: np.ndarray  #: ``(..., T, dX)``
+    cov: np.ndarray  #: ``(..., T, dX, dX)``
+
+
+def state_marginals(
     controller: LinearGaussianController,
     F: np.ndarray,
     f: np.ndarray,
     D: np.ndarray | None,
     x0_mean: np.ndarray,
     x0_cov: np.ndarray,
-) -> StateActionMarginals:
-    """Propagate the Gaussian state-action marginals through time.
+) -> StateMarginals:
+    """Propagate the Gaussian state marginals through time (what :func:`trajectory_kl` needs; the η searches
+    call this, not :func:`forward_pass`, and skip assembling the joint with the actions).
 
     :param controller: TVLG controller ``(..., T, dU, dX)``.
     :param F: dynamics ``(..., T, dX, n)``.
@@ -194,27 +203,42 @@ def forward_pass(
     K, k, S = controller.K, controller.k, controller.cov
     T, dX = K.shape[-3], K.shape[-1]
     batch = np.broadcast_shapes(K.shape[:-3], F.shape[:-3], np.shape(x0_mean)[:-1])
-    # y_t = L_t x_t + [0; k_t] + [0; ε], L_t = [I; K_t]: the closed loop is x' = M_t x + b_t + noise, with
-    # M_t = F_t L_t, b_t = F_u k_t + f_t and noise covariance Q_t = F_u S_t F_uᵀ + D_t (all t at once).
-    L = np.concatenate([np.broadcast_to(np.eye(dX), (*K.shape[:-2], dX, dX)), K], axis=-2)
-    Fu = F[..., dX:]
-    M = F @ L
+    # The closed loop is x' = M_t x + b_t + noise with M_t = F_x + F_u K_t, b_t = F_u k_t + f_t and noise
+    # covariance Q_t = F_u S_t F_uᵀ + D_t (all t at once). F_u is copied to contiguous memory: numpy's matmul
+    # takes a slow non-BLAS loop on strided operands.
+    Fu = np.ascontiguousarray(F[..., dX:])
+    M = F[..., :dX] + Fu @ K
     b = (Fu @ k[..., None])[..., 0] + f
     Q = Fu @ S @ np.swapaxes(Fu, -1, -2)
     if D is not None:
-        Q = Q + D
-    mu_x = np.zeros((*batch, T, dX))
-    sig_x = np.zeros((*batch, T, dX, dX))
+        Q += D
+    mu_x = np.empty((*batch, T, dX))
+    sig_x = np.empty((*batch, T, dX, dX))
     mu_x[..., 0, :] = x0_mean
     sig_x[..., 0, :, :] = x0_cov
     for t in range(T - 1):
         Mt = M[..., t, :, :]
         mu_x[..., t + 1, :] = (Mt @ mu_x[..., t, :, None])[..., 0] + b[..., t, :]
         sig_x[..., t + 1, :, :] = Mt @ sig_x[..., t, :, :] @ np.swapaxes(Mt, -1, -2) + Q[..., t, :, :]
-    sig_x = symmetrize(sig_x)
-    mean = np.concatenate([mu_x, (K @ mu_x[..., None])[..., 0] + k], axis=-1)
-    cov = L @ sig_x @ np.swapaxes(L, -1, -2)
-    cov[..., dX:, dX:] += S
+    return StateMarginals(mu_x, symmetrize(sig_x))
+
+
+def forward_pass(controller: LinearGaussianController, F: np.ndarray, f: np.ndarray, D: np.ndarray | None,
+                 x0_mean: np.ndarray, x0_cov: np.ndarray) -> StateActionMarginals:
+    """Propagate the Gaussian state-action marginals through time (arguments as :func:`state_marginals`)."""
+    K, k, S = controller.K, controller.k, controller.cov
+    mu_x, sig_x = state_marginals(controller, F, f, D, x0_mean, x0_cov)
+    dX, dU = K.shape[-1], K.shape[-2]
+    # the joint of y = [x; u] by blocks: Σ_ux = K Σ_x, Σ_uu = K Σ_x Kᵀ + S (cheaper than [I; K] Σ_x [I; K]ᵀ)
+    KS = K @ sig_x
+    mean = np.empty((*mu_x.shape[:-1], dX + dU))
+    mean[..., :dX] = mu_x
+    mean[..., dX:] = (K @ mu_x[..., None])[..., 0] + k
+    cov = np.empty((*sig_x.shape[:-2], dX + dU, dX + dU))
+    cov[..., :dX, :dX] = sig_x
+    cov[..., dX:, :dX] = KS
+    cov[..., :dX, dX:] = np.swapaxes(KS, -1, -2)
+    cov[..., dX:, dX:] = KS @ np.swapaxes(K, -1, -2) + S
     return StateActionMarginals(mean, cov)
 
 
@@ -227,14 +251,14 @@ def expected_cost(marginals: StateActionMarginals, C: np.ndarray, c: np.ndarray,
 
 
 def trajectory_kl(new: LinearGaussianController, old: LinearGaussianController,
-                  marginals: StateActionMarginals) -> np.ndarray:
+                  marginals: StateActionMarginals | StateMarginals) -> np.ndarray:
     """Per-step E_{x_t ~ p_new}[KL(p_new(u_t|x_t) ‖ p_old(u_t|x_t))] → ``(..., T)``.
 
     With shared dynamics and initial state, the sum over t is KL(p_new(τ) ‖ p_old(τ)).
 
     :param new: the controller whose state marginals are given.
     :param old: the reference controller.
-    :param marginals: :func:`forward_pass` of ``new`` (only the state part is used).
+    :param marginals: :func:`state_marginals` (or :func:`forward_pass`, whose state part is used) of ``new``.
     """
     dX = new.dX
     mu_x = marginals.mean[..., :dX]

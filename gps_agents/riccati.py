@@ -21,7 +21,7 @@ from gps_agents.box_qp import box_gains
 _BLAS_MIN_DIM = 12
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def make_workspace(dX, dU):
     """Scratch arrays for :func:`riccati_step` (allocated once per problem)."""
     n = dX + dU
@@ -30,7 +30,7 @@ def make_workspace(dX, dU):
             np.empty(dU, dtype=np.bool_))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def q_quadratic(Vxx, F, C, VF, Qyy):
     """Q_yy = C + Fᵀ Vxx F, keeping VF = Vxx F (the control-noise terms need it).
 
@@ -60,7 +60,7 @@ def q_quadratic(Vxx, F, C, VF, Qyy):
             Qyy[i, j] = s
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def add_control_noise(Qyy, Qy, F, VF, noise_u, u_nom, dX):
     """iLQG's multiplicative control noise (Todorov & Li 2005): x' += F_u diag(u) ε, ε_j ~ N(0, noise_u_j),
     adds ½ Σ_j noise_u_j G_jj u_j² to Q (G = F_uᵀ Vxx' F_u, u = u_nom + δu)."""
@@ -74,7 +74,7 @@ def add_control_noise(Qyy, Qy, F, VF, noise_u, u_nom, dX):
             Qy[dX + j] += g * u_nom[j]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def symmetrize_in_place(A):
     n = A.shape[0]
     for i in range(n):
@@ -84,7 +84,7 @@ def symmetrize_in_place(A):
             A[j, i] = s
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def value_update(Qyy, Qy, K, k, Vxx, Vx, m, M):
     """V at t for any (K, k), with the unregularised Q (both backward passes use it):
     Vxx = Qxx + Kᵀ(Quu K + Qux) + Quxᵀ K,
@@ -121,7 +121,7 @@ def value_update(Qyy, Qy, K, k, Vxx, Vx, m, M):
     return d1, d2
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def riccati_step(Vxx, Vx, F, f, C, c, reg, H, use_hessian, noise_u, u_nom, lower, upper, use_box, K, k, Quu_out,
                  ws):
     """One step of the backward pass at time t.
@@ -166,7 +166,7 @@ def riccati_step(Vxx, Vx, F, f, C, c, reg, H, use_hessian, noise_u, u_nom, lower
 
 
 # ----------------------------------------------------------------------------- loops over time
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def backward_loop(F, f, C, c, reg, H, use_hessian, noise_u, u_nom, lower, upper, use_box, K, k, Quu, Vxx, Vx, dV):
     """The backward pass of one problem, t = T-1 … 0, with V_T = 0 (terminal cost sits on t = T-1).
 
@@ -192,7 +192,7 @@ def backward_loop(F, f, C, c, reg, H, use_hessian, noise_u, u_nom, lower, upper,
     return -1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def backward_batch(F, f, C, c, reg, H, use_hessian, noise_u, u_nom, lower, upper, use_box, K, k, Quu, Vxx, Vx, dV,
                    status):
     """:func:`backward_loop` over a leading batch axis (conditions), in one call.

@@ -192,3 +192,52 @@ def test_plain_regression_with_one_sample_is_a_clear_error():
     agent = LQRFLM(env=gym.make("gps/DoubleIntegrator-v0"), num_samples=1, dynamics_prior=None, seed=0)
     with pytest.raises(ValueError, match="at least 2 samples"):
         agent.learn(4 * 100)
+
+
+def test_threaded_update_equals_the_serial_loop(monkeypatch):
+    """Conditions fitted and solved in threads give exactly what one thread gives (each touches its own state),
+    and reusing the last update's Laplace estimate as this one's j_prev changes nothing."""
+    import gps_agents.algorithms.lqr_flm as lqr_flm_module
+    import gps_agents.local.kl_step as kl_step_module
+    import gps_agents.parallel as parallel
+
+    def train():
+        agent = LQRFLM(env=gym.make("gps/Insertion2D-v0"), num_samples=3, seed=3)
+        agent.learn(4 * 4 * 3 * 100)  # four iterations: the last two reuse the cached estimate
+        return agent
+
+    threaded = train()
+    assert len(set(threaded.step_mult)) == 4  # the step rule acted per condition (a shared value would hide a mix-up)
+    assert parallel.condition_map(lambda i: i * i, 4) == [0, 1, 4, 9]
+
+    def serial(fn, count):
+        return [fn(i) for i in range(count)]
+
+    monkeypatch.setattr(lqr_flm_module, "condition_map", serial)
+    monkeypatch.setattr(kl_step_module, "condition_map", serial)
+    monkeypatch.setattr(LQRFLM, "_adjust_step", _adjust_step_without_cache)
+    reference = train()
+    for name in ("K", "k", "cov"):
+        np.testing.assert_array_equal(getattr(threaded.controllers, name), getattr(reference.controllers, name))
+    np.testing.assert_array_equal(threaded.step_mult, reference.step_mult)
+    np.testing.assert_array_equal(threaded.eta, reference.eta)
+
+
+_cached_adjust_step = LQRFLM._adjust_step
+
+
+def _adjust_step_without_cache(self, dynamics, cost):
+    self._laplace_cache = None  # every j_prev computed afresh
+    return _cached_adjust_step(self, dynamics, cost)
+
+
+def test_condition_map_raises_the_first_error():
+    from gps_agents.parallel import condition_map
+
+    def work(i):
+        if i >= 2:
+            raise ValueError(f"condition {i} failed")
+        return i
+
+    with pytest.raises(ValueError, match="condition 2 failed"):
+        condition_map(work, 4)

@@ -25,10 +25,11 @@ from threadpoolctl import threadpool_limits
 
 from gps_agents.algorithms.local_base import LocalControllerAlgorithm
 from gps_agents.cost import QuadraticCost, quadratic_expansion
-from gps_agents.dynamics import GMMPrior, LinearGaussianDynamics, fit_dynamics
+from gps_agents.dynamics import GMMPrior, LinearGaussianDynamics, fit_dynamics, mixture_fitting
 from gps_agents.linear_gaussian import LinearGaussianController, controller_arrays, controller_from_arrays
 from gps_agents.local.kl_step import kl_constrained_step
 from gps_agents.lqr import expected_cost, forward_pass
+from gps_agents.parallel import condition_map
 from gps_agents.sampling import TrajectorySamples
 from gps_agents.task import private_env_copy
 
@@ -200,7 +201,7 @@ class LQRFLM(LocalControllerAlgorithm):
         started = time.perf_counter()
         cost = self._quadratic_cost(samples)
         expanded = time.perf_counter()
-        dynamics = [self._fit(m, samples) for m in range(task.num_conditions)]
+        dynamics = self._fit_all(samples)
         fitted = time.perf_counter()
         values: dict[str, float] = {}
         if self.prev_fit is not None:
@@ -260,29 +261,43 @@ class LQRFLM(LocalControllerAlgorithm):
                                              samples.U[m]))
         return QuadraticCost(*(np.stack(parts) for parts in zip(*costs, strict=True)))
 
-    def _fit(self, m: int, samples: TrajectorySamples) -> LinearGaussianDynamics:
+    def _fit_all(self, samples: TrajectorySamples) -> list[LinearGaussianDynamics]:
+        """Every condition's dynamics, fitted in threads (:func:`gps_agents.parallel.condition_map`)."""
+        M = self.task.num_conditions
+        if self.priors is None:
+            return [self._fit(m, samples) for m in range(M)]
+        with mixture_fitting():  # entered once here: it is not thread-safe
+            return condition_map(lambda m: self._fit(m, samples, in_context=True), M)
+
+    def _fit(self, m: int, samples: TrajectorySamples, in_context: bool = False) -> LinearGaussianDynamics:
         X, U = samples.X[m], samples.U[m]
         reg = self.hyper["dynamics_regularization"]
         if self.priors is None:
             return fit_dynamics(X, U, None, reg)
         prior = self.priors[m]
-        prior.update(X, U)
+        prior.update(X, U, in_context=in_context)
         return fit_dynamics(X, U, prior.eval(X, U), reg, x0_prior=prior.initial_state())
 
     def _adjust_step(self, dynamics: list[LinearGaussianDynamics], cost: QuadraticCost) -> dict[str, float]:
         """Model-based step rule (reference §2.7) from Laplace estimates of the last step."""
         h = self.hyper
         prev_dynamics, prev_cost = self.prev_fit
-        predicted, actual = [], []
+        # The last update's j_act is this one's j_prev (same controller, dynamics and cost): reuse it when the
+        # cache is of exactly those objects (not after a resume, nor if a subclass replaced the controllers).
+        cached = getattr(self, "_laplace_cache", None)
+        reuse = cached is not None and cached[0] is self.prev_controllers and cached[1] is prev_dynamics
+        predicted, actual, j_acts = [], [], []
         for m in range(self.task.num_conditions):
             prev_c = QuadraticCost(prev_cost.cc[m], prev_cost.cv[m], prev_cost.Cm[m])
             cur_c = QuadraticCost(cost.cc[m], cost.cv[m], cost.Cm[m])
-            j_prev = laplace_cost(self.prev_controllers[m], prev_dynamics[m], prev_c)
+            j_prev = cached[2][m] if reuse else laplace_cost(self.prev_controllers[m], prev_dynamics[m], prev_c)
             j_pred = laplace_cost(self.controllers[m], prev_dynamics[m], prev_c)
             j_act = laplace_cost(self.controllers[m], dynamics[m], cur_c)
             predicted.append(j_prev - j_pred)
             actual.append(j_prev - j_act)
+            j_acts.append(j_act)
             self.step_mult[m] = new_step_multiplier(j_prev - j_pred, j_prev - j_act, self.step_mult[m], h["min_mult"],
                                                     h["max_mult"], h["min_step_mult"], h["max_step_mult"])
+        self._laplace_cache = (self.controllers, dynamics, j_acts)
         return {"train/predicted_improvement": float(np.mean(predicted)),
                 "train/actual_improvement": float(np.mean(actual))}

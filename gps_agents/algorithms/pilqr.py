@@ -194,7 +194,7 @@ class PILQR(LQRFLM):
         started = time.perf_counter()
         cost = self._quadratic_cost(samples)
         expanded = time.perf_counter()
-        dynamics = [self._fit(m, samples) for m in range(task.num_conditions)]
+        dynamics = self._fit_all(samples)
         fitted = time.perf_counter()
         F, f, _, x0_mean, _ = stack_dynamics(dynamics)
         residual = samples.cost - replay_model_cost(self.controllers, F, f, x0_mean, cost, samples.noise)

@@ -34,7 +34,7 @@ from gps_agents.dynamics.fit import (
     fit_dynamics,
     niw_map_covariance,
 )
-from gps_agents.dynamics.gmm_prior import GMMPrior
+from gps_agents.dynamics.gmm_prior import GMMPrior, mixture_fitting
 
 __all__ = ["FitError", "FitWarning", "GMMPrior", "LinearGaussianDynamics", "NIWPrior", "condition_gaussian",
-           "fit_dynamics", "niw_map_covariance"]
+           "fit_dynamics", "mixture_fitting", "niw_map_covariance"]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import itertools
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import NamedTuple
 
 import numpy as np
@@ -23,6 +25,23 @@ def _gaussian_mixture(n_components: int, random_state: int | None, max_iter: int
     return GaussianMixture(n_components=n_components, covariance_type="full", reg_covar=1e-6, max_iter=max_iter,
                            init_params="k-means++", warm_start=True, random_state=random_state, weights_init=weights,
                            means_init=means, precisions_init=precisions)
+
+
+@contextmanager
+def mixture_fitting() -> Iterator[None]:
+    """The context a :meth:`GMMPrior.update` runs in: one BLAS/OpenMP thread (on these small problems extra
+    threads only contend, seen 60x slower on a busy 2-core machine with k-means) and scikit-learn's
+    ``ConvergenceWarning`` silenced (a warm-started update stops after ``em_iterations`` on purpose).
+
+    ``update`` enters it itself; a caller that updates several priors in threads enters it once around them
+    and passes ``in_context=True``, because neither ``warnings.catch_warnings`` nor ``threadpool_limits`` is
+    thread-safe (each saves and restores process-wide state).
+    """
+    from sklearn.exceptions import ConvergenceWarning  # imported here: scikit-learn takes seconds to import
+
+    with warnings.catch_warnings(), threadpool_limits(limits=1):
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        yield
 
 
 class _MixtureTerms(NamedTuple):
@@ -114,12 +133,19 @@ class GMMPrior:
     def tuples(X: np.ndarray, U: np.ndarray) -> np.ndarray:
         return np.concatenate([X[:, :-1], U[:, :-1], X[:, 1:]], axis=2)
 
-    def update(self, X: np.ndarray, U: np.ndarray) -> None:
-        """Add trajectories ``(N, T, ·)`` to the window (keeping the last ``max_samples``) and refit."""
+    def update(self, X: np.ndarray, U: np.ndarray, in_context: bool = False) -> None:
+        """Add trajectories ``(N, T, ·)`` to the window (keeping the last ``max_samples``) and refit.
+
+        :param X: states ``(N, T, dX)``.
+        :param U: actions ``(N, T, dU)``.
+        :param in_context: the caller already entered :func:`mixture_fitting` (for updates in threads).
+        """
+        if not in_context:
+            with mixture_fitting():
+                return self.update(X, U, in_context=True)
         self.X = X if self.X is None else np.concatenate([self.X, X])
         self.U = U if self.U is None else np.concatenate([self.U, U])
         self.X, self.U = self.X[-self.max_samples:], self.U[-self.max_samples:]  # fixes the original's off-by-one
-        from sklearn.exceptions import ConvergenceWarning  # imported here: scikit-learn takes seconds to import
         points = self.tuples(self.X, self.U).reshape(-1, 2 * X.shape[2] + U.shape[2])
         if self.max_points is not None and len(points) > self.max_points:
             points = points[::-(-len(points) // self.max_points)]
@@ -129,23 +155,20 @@ class GMMPrior:
             self.gmm = _gaussian_mixture(K, seed, self.em_iterations)
         elif self.gmm.n_components != K:
             self.gmm = self._regrown(K, points, seed)
-        # One thread (BLAS and OpenMP, which k-means uses): on these small problems extra threads only
-        # contend, seen 60x slower on a busy 2-core machine. (LQRFLM's whole update runs so, too.)
-        with warnings.catch_warnings(), threadpool_limits(limits=1):
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            for attempt in range(4):
-                try:
-                    self.gmm.fit(points)
-                    break
-                except ValueError as err:  # a component collapsed onto too few (or degenerate) tuples
-                    if attempt == 3:
-                        raise FitError(f"The GMM prior could not be fitted even with reg_covar "
-                                       f"{self.gmm.reg_covar:g}: {err}") from err
-                    reg = self.gmm.reg_covar * 100.0
-                    self.gmm = _gaussian_mixture(K, seed, max(self.em_iterations, 10))
-                    self.gmm.reg_covar = reg
-            else:  # pragma: no cover - the loop always breaks or raises
-                pass
+        for attempt in range(4):
+            try:
+                self.gmm.fit(points)
+                # A warm start never reads the initial values again, but every fit re-validates them
+                # (half an e-step's time at dX=26); a loaded mixture has none either.
+                self.gmm.weights_init = self.gmm.means_init = self.gmm.precisions_init = None
+                break
+            except ValueError as err:  # a component collapsed onto too few (or degenerate) tuples
+                if attempt == 3:
+                    raise FitError(f"The GMM prior could not be fitted even with reg_covar "
+                                   f"{self.gmm.reg_covar:g}: {err}") from err
+                reg = self.gmm.reg_covar * 100.0
+                self.gmm = _gaussian_mixture(K, seed, max(self.em_iterations, 10))
+                self.gmm.reg_covar = reg
         if self.gmm.reg_covar > 1e-6:
             warnings.warn(f"GMM prior: a component collapsed; refitted from scratch with reg_covar "
                           f"{self.gmm.reg_covar:g}.", FitWarning, stacklevel=2)

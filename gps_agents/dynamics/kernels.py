@@ -5,7 +5,7 @@ Python overhead and memory passes over ``(T, D, D)`` stacks, not flops, dominate
 sizes (D = 2dX + dU ≈ 60, T ≈ 100): here each step's D × D matrix is built, factored and conditioned while it
 sits in cache. Inner loops run over contiguous rows without reductions, so LLVM vectorises them without
 ``fastmath`` (which would reorder sums and make results depend on the build); the kernels are serial and
-deterministic, as LQRFLM's single-threaded update needs. Loop indices are unsigned (``_u``): numba wraps
+deterministic, and release the GIL, so LQRFLM fits its conditions in threads. Loop indices are unsigned (``_u``): numba wraps
 negative signed indices around, and that per-access check kept LLVM from vectorising the triangular loops
 (the row-oriented Cholesky step ran 2.7x slower with signed indices).
 """
@@ -19,7 +19,7 @@ _u = nb.uint64
 _ZERO, _ONE, _TWO, _THREE, _FOUR, _FIVE = _u(0), _u(1), _u(2), _u(3), _u(4), _u(5)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def cluster_weights(log_joint, w):
     """w[r] ∝ Σ_i exp(log_joint[i, r]) over the P points of each row, normalised over the K components.
 
@@ -49,7 +49,7 @@ def cluster_weights(log_joint, w):
             w[r, k] /= total
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def collapse_scatter(second, mu0, scale, out):
     """out[r] = scale · (second[r] − mu0[r] mu0[r]ᵀ), the mixture covariance of each row's cluster weights times
     the prior strength, written in full (both triangles).
@@ -70,7 +70,7 @@ def collapse_scatter(second, mu0, scale, out):
                 out[r, j, i] = out[r, i, j]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def fit_steps(X, U, has_prior, mu0, Phi, second, scale, m, n0, reg, F, f, Dyn, failed):
     """Per-step NIW MAP joint Gaussian of [x_t; u_t; x_{t+1}] over the samples, conditioned on [x_t; u_t].
 

@@ -27,7 +27,7 @@ import numpy as np
 from gps_agents.dynamics import LinearGaussianDynamics
 from gps_agents.linear_gaussian import LinearGaussianController
 from gps_agents.local.kl_step import PDSearchError, stack_dynamics
-from gps_agents.lqr import backward_pass, forward_pass, policy_log_quadratic, trajectory_kl
+from gps_agents.lqr import backward_pass, policy_log_quadratic, state_marginals, trajectory_kl
 
 
 @dataclass
@@ -121,7 +121,7 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
                 where = f" at iteration {iteration}" if iteration is not None else ""
                 raise PDSearchError(f"Condition {m}{where}: no positive-definite per-step LQR solution at step {t} "
                                     f"even for η = {max_eta:g}; check the cost and the fitted dynamics for NaN/Inf.")
-        marginals = forward_pass(new, F, f, D, x0_mean, x0_cov)
+        marginals = state_marginals(new, F, f, D, x0_mean, x0_cov)
         kl = trajectory_kl(new, prev, marginals)
         # remember each condition's boldest iterate that keeps every step within its bound
         feasible = np.all(kl <= (1 + tol) * epsilon, axis=1) & (kl.sum(1) > safe_kl)
@@ -162,7 +162,7 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
         for name in ("K", "k", "cov", "chol", "precision"):
             getattr(new, name)[bad] = getattr(safe, name)[bad]
         eta[bad] = safe_eta[bad]
-        kl[bad] = trajectory_kl(new[bad], prev[bad], forward_pass(new[bad], F[bad], f[bad], D[bad], x0_mean[bad],
+        kl[bad] = trajectory_kl(new[bad], prev[bad], state_marginals(new[bad], F[bad], f[bad], D[bad], x0_mean[bad],
                                                                     x0_cov[bad]))
     return PerStepKLResult(new, eta, kl, passes, converged)
 
