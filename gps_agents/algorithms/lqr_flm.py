@@ -166,6 +166,7 @@ class LQRFLM(LocalControllerAlgorithm):
         h, M = self.hyper, self.task.num_conditions
         self.prev_controllers: LinearGaussianController | None = None
         self.prev_fit: tuple[list[LinearGaussianDynamics], QuadraticCost] | None = None
+        self._laplace_cache: tuple | None = None  # (controllers, dynamics, their Laplace costs) of the last step rule
         self.eta = np.full(M, h["initial_eta"])
         self.step_mult = np.ones(M)
         self.priors = [self._new_prior(m) for m in range(M)] if h["dynamics_prior"] == "gmm" else None
@@ -284,20 +285,22 @@ class LQRFLM(LocalControllerAlgorithm):
         prev_dynamics, prev_cost = self.prev_fit
         # The last update's j_act is this one's j_prev (same controller, dynamics and cost): reuse it when the
         # cache is of exactly those objects (not after a resume, nor if a subclass replaced the controllers).
-        cached = getattr(self, "_laplace_cache", None)
+        cached = self._laplace_cache
         reuse = cached is not None and cached[0] is self.prev_controllers and cached[1] is prev_dynamics
-        predicted, actual, j_acts = [], [], []
-        for m in range(self.task.num_conditions):
+
+        def estimates(m: int) -> tuple[float, float, float]:
             prev_c = QuadraticCost(prev_cost.cc[m], prev_cost.cv[m], prev_cost.Cm[m])
             cur_c = QuadraticCost(cost.cc[m], cost.cv[m], cost.Cm[m])
             j_prev = cached[2][m] if reuse else laplace_cost(self.prev_controllers[m], prev_dynamics[m], prev_c)
-            j_pred = laplace_cost(self.controllers[m], prev_dynamics[m], prev_c)
-            j_act = laplace_cost(self.controllers[m], dynamics[m], cur_c)
-            predicted.append(j_prev - j_pred)
-            actual.append(j_prev - j_act)
-            j_acts.append(j_act)
-            self.step_mult[m] = new_step_multiplier(j_prev - j_pred, j_prev - j_act, self.step_mult[m], h["min_mult"],
+            return (j_prev, laplace_cost(self.controllers[m], prev_dynamics[m], prev_c),
+                    laplace_cost(self.controllers[m], dynamics[m], cur_c))
+
+        j_prev, j_pred, j_act = (np.array(j) for j in zip(*condition_map(estimates, self.task.num_conditions),
+                                                            strict=True))
+        predicted, actual = j_prev - j_pred, j_prev - j_act
+        for m in range(self.task.num_conditions):
+            self.step_mult[m] = new_step_multiplier(predicted[m], actual[m], self.step_mult[m], h["min_mult"],
                                                     h["max_mult"], h["min_step_mult"], h["max_step_mult"])
-        self._laplace_cache = (self.controllers, dynamics, j_acts)
+        self._laplace_cache = (self.controllers, dynamics, j_act)
         return {"train/predicted_improvement": float(np.mean(predicted)),
                 "train/actual_improvement": float(np.mean(actual))}
