@@ -36,6 +36,9 @@ def evaluate_conditions(model, make_env: Callable[[], gym.Env], conditions: Sequ
                         episodes_per_condition: int = 1, deterministic: bool = True) -> dict[str, Any]:
     """Mean ± std of cost, return and success over episodes and conditions.
 
+    All conditions run side by side, one sub-env pinned to each (:func:`condition_vec_env`), so ``predict``
+    sees one batch per step: an evaluation over the 300 test targets of a reacher costs 50 calls, not 15 000.
+
     :param model: anything with SB3's ``predict``.
     :param make_env: builds one env.
     :param conditions: condition labels to evaluate on.
@@ -45,22 +48,26 @@ def evaluate_conditions(model, make_env: Callable[[], gym.Env], conditions: Sequ
         (NaN if the env does not report success) and per-condition lists.
     """
     conditions = list(conditions)
-    returns, successes = [], []
-    for condition in conditions:
-        venv = condition_vec_env(make_env, [condition])
-        outcome: list[float] = []
+    returns: list[list[float]] = [[] for _ in conditions]
+    successes: list[list[float]] = [[] for _ in conditions]
 
-        def record(local_vars: dict[str, Any], _globals: dict[str, Any], outcome=outcome) -> None:
-            if local_vars["done"] and "is_success" in local_vars["info"]:
-                outcome.append(float(local_vars["info"]["is_success"]))
+    def record(local_vars: dict[str, Any], _globals: dict[str, Any]) -> None:
+        i, info = local_vars["i"], local_vars["info"]
+        if not local_vars["done"] or len(returns[i]) >= episodes_per_condition or "episode" not in info:
+            return
+        returns[i].append(float(info["episode"]["r"]))
+        successes[i].append(float(info["is_success"]) if "is_success" in info else np.nan)
 
-        ep_returns, _ = evaluate_policy(model, venv, n_eval_episodes=episodes_per_condition,
-                                        deterministic=deterministic, return_episode_rewards=True, callback=record)
+    venv = condition_vec_env(make_env, conditions)
+    try:
+        evaluate_policy(model, venv, n_eval_episodes=episodes_per_condition * len(conditions),
+                        deterministic=deterministic, callback=record)
+    finally:
         venv.close()
-        returns.append(np.asarray(ep_returns, dtype=np.float64))
-        successes.append(np.asarray(outcome, dtype=np.float64) if outcome else np.full(len(ep_returns), np.nan))
-    all_returns = np.concatenate(returns)
-    all_success = np.concatenate(successes)
+    per_return = [np.asarray(r, dtype=np.float64) for r in returns]
+    per_success = [np.asarray(s, dtype=np.float64) for s in successes]
+    all_returns = np.concatenate(per_return)
+    all_success = np.concatenate(per_success)
     return {
         "conditions": conditions,
         "episodes": int(all_returns.size),
@@ -69,6 +76,6 @@ def evaluate_conditions(model, make_env: Callable[[], gym.Env], conditions: Sequ
         "cost_mean": float(-all_returns.mean()),
         "cost_std": float(all_returns.std()),
         "success_rate": float(np.nanmean(all_success)) if np.isfinite(all_success).any() else float("nan"),
-        "per_condition_return": [float(r.mean()) for r in returns],
-        "per_condition_success": [float(np.nanmean(s)) if np.isfinite(s).any() else float("nan") for s in successes],
+        "per_condition_return": [float(r.mean()) for r in per_return],
+        "per_condition_success": [float(np.nanmean(s)) if np.isfinite(s).any() else float("nan") for s in per_success],
     }
