@@ -185,12 +185,21 @@ def constructor_arguments(cls: type) -> tuple[list[str], bool]:
     return names, any(p.kind is p.VAR_KEYWORD for p in params)
 
 
-def check_hyperparams(algo: str, hyperparams: dict[str, Any], source: str) -> None:
-    """Refuse keys that are neither script keys nor constructor arguments of the agent."""
-    cls = algos()[algo]
+def check_hyperparams(algo: str, hyperparams: dict[str, Any], source: str, cls: type | None = None,
+                      script_keys: dict[str, str] | None = None) -> None:
+    """Refuse keys that are neither script keys nor constructor arguments of the agent.
+
+    :param algo: the algorithm's name (``ALGOS`` key unless ``cls`` is given).
+    :param hyperparams: the keys to check.
+    :param source: where they came from (for the message).
+    :param cls: the class whose constructor to check against (default ``ALGOS[algo]``).
+    :param script_keys: keys the calling script consumes itself (default :data:`SCRIPT_KEYS`).
+    """
+    cls = algos()[algo] if cls is None else cls
+    script_keys = SCRIPT_KEYS if script_keys is None else script_keys
     names, takes_any = constructor_arguments(cls)
     for key in hyperparams:
-        if key in SCRIPT_KEYS or key in names:
+        if key in script_keys or key in names:
             continue
         if key in FLAG_KEYS:
             flag = FLAG_KEYS[key]
@@ -198,11 +207,11 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any], source: str) -> No
                               + (f"; use {flag} instead." if flag else "."))
         if takes_any:
             continue
-        close = difflib.get_close_matches(key, names + list(SCRIPT_KEYS), n=1)
+        close = difflib.get_close_matches(key, names + list(script_keys), n=1)
         hint = f" Did you mean {close[0]!r}?" if close else ""
         raise ScriptError(
             f"Unknown hyperparameter {key!r} for {cls.__name__} (from {source}).{hint} Valid keys: the constructor "
-            f"arguments {', '.join(names)}; and the script keys {', '.join(SCRIPT_KEYS)}."
+            f"arguments {', '.join(names)}; and the script keys {', '.join(script_keys)}."
         )
 
 
