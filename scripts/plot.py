@@ -148,6 +148,14 @@ def aggregate(curves: Sequence[Curve]) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return grid, values.mean(axis=0), values.std(axis=0)
 
 
+def draw_band(ax, runs: Sequence[Curve], label: str, color=None) -> float:
+    """The mean over ``runs`` as a line and ± std as a band on ``ax``; returns the lowest mean."""
+    grid, mean, std = aggregate(runs)
+    (line,) = ax.plot(grid, mean, marker="o" if grid.size < 30 else None, markersize=3, label=label, color=color)
+    ax.fill_between(grid, mean - std, mean + std, color=line.get_color(), alpha=0.25, linewidth=0)
+    return float(np.min(mean))
+
+
 def plot_curves(curves: dict[str, list[Curve]], env_id: str, metric: str, source: str, output: str | Path,
                 title: str | None = None, log_y: bool = False) -> Path:
     """Draw mean ± std bands of every algorithm on one figure and save it as PNG."""
@@ -155,11 +163,7 @@ def plot_curves(curves: dict[str, list[Curve]], env_id: str, metric: str, source
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
     lowest = np.inf
     for algo, runs in curves.items():
-        grid, mean, std = aggregate(runs)
-        (line,) = ax.plot(grid, mean, marker="o" if grid.size < 30 else None, markersize=3,
-                          label=f"{algo} ({len(runs)} run{'s' if len(runs) != 1 else ''})")
-        ax.fill_between(grid, mean - std, mean + std, color=line.get_color(), alpha=0.25, linewidth=0)
-        lowest = min(lowest, float(np.min(mean)))
+        lowest = min(lowest, draw_band(ax, runs, f"{algo} ({len(runs)} run{'s' if len(runs) != 1 else ''})"))
     ax.set_xlabel("env steps")
     ax.set_ylabel(f"{SOURCE_LABELS[source]} {Y_LABELS[metric]}")
     if metric == "success":
@@ -169,6 +173,43 @@ def plot_curves(curves: dict[str, list[Curve]], env_id: str, metric: str, source
     ax.set_title(title or f"{env_id}: {metric} ({source}), mean ± std over runs")
     ax.grid(alpha=0.3)
     ax.legend()
+    fig.tight_layout()
+    output.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(output, format="png")
+    plt.close(fig)
+    return output
+
+
+def plot_benchmark_curves(runs: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]], env_id: str,
+                          output: str | Path, threshold: float | None = None) -> Path:
+    """The benchmark figure of one env: train success rate and train cost against env steps (log axis).
+
+    :param runs: method -> per seed ``(env steps, train success rate, train cost)`` of its evaluations.
+    :param env_id: the env (title).
+    :param output: the PNG to write.
+    :param threshold: the success threshold, drawn as a dashed line.
+    :return: ``output``.
+    """
+    output = Path(output)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), dpi=110)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, (algo, seeds) in enumerate(runs.items()):
+        label = f"{algo} ({len(seeds)} seed{'s' if len(seeds) != 1 else ''})"
+        for ax, column in zip(axes, (1, 2), strict=True):
+            curves = [(seed[0][seed[0] > 0], seed[column][seed[0] > 0]) for seed in seeds]
+            if all(x.size for x, _ in curves):
+                draw_band(ax, curves, label, color=colors[i % len(colors)])
+    for ax, name in zip(axes, ("train success rate", "train cost (−return)"), strict=True):
+        ax.set_xscale("log")
+        ax.set_xlabel("env steps (log scale; the step-0 evaluation is left out)")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylim(-0.05, 1.05)
+    axes[1].set_yscale("symlog")  # costs span decades and may be negative
+    if threshold is not None:
+        axes[0].axhline(threshold, color="gray", lw=0.8, ls="--")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{env_id}: deterministic evaluation on all training conditions, mean ± std over seeds")
     fig.tight_layout()
     output.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(output, format="png")
