@@ -237,3 +237,9 @@ def test_cli_reports_user_errors_on_stderr_with_status_2(tmp_path):
     proc = subprocess.run([sys.executable, str(SCRIPTS / "benchmark.py"), "--quick", "--algos", "td3", "--dry-run",
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "--algos 'td3' is not in the grid" in proc.stderr
+
+
+def test_ray_address_without_ray_says_how_to_install_it(quick, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray now raises ImportError
+    with pytest.raises(ScriptError, match=r"distributed"):
+        run_quick(quick / "none", "--ray-address", "local", "--no-report")

@@ -184,7 +184,9 @@ def markdown(grid: Grid, table: dict[str, list[MethodSummary]], baselines: list[
              "(mean ± std over seeds; `> B`: some seed never did within its budget, so ratios involving it are "
              "bounds). *× fewer steps than X*: X's env steps / this method's; `>`: lower bound, `<`: upper bound. "
              "Final values are each seed's last evaluation. † plans on the env's known model (its env steps do "
-             "not count model queries).", "",
+             "not count model queries). The trajectory agents' controllers exist for the training conditions only: "
+             "on a test condition they run the controller of the training condition whose initial state is nearest.",
+             "",
              "The PILQR paper (Chebotar et al. 2017) reports PILQR-MDGPS needing 25× fewer samples than DDPG and "
              "150× fewer than TRPO on its reacher; the ratios below are ours, measured on these tasks, whatever "
              "they are (PILQR here trains per-condition TVLG controllers, not the MDGPS neural-network policy).",

@@ -28,7 +28,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import set_random_seed
 
 from bench_grid.baselines import build_baseline
-from bench_grid.grid import RunSpec
+from bench_grid.grid import ROOT, RunSpec
 from gps_agents.evaluation import evaluate_conditions
 
 FIELDS = ["env_steps", "model_steps", "split", "conditions", "success_rate", "return_mean", "return_std",
@@ -172,7 +172,7 @@ def execute_run(spec: RunSpec, out: str | Path) -> RunResult:
         model.get_env().close()
     meta = {
         "command": spec.command(out), "algo": spec.algo, "env": spec.env, "seed": spec.seed, "family": spec.family,
-        **fingerprint(spec), "hyperparams": hyperparams, "hyperparams_source": source,
+        **fingerprint(spec), "hyperparams": hyperparams, "hyperparams_source": source.replace(f"{ROOT}{os.sep}", ""),
         "num_timesteps": int(model.num_timesteps), "model_steps": int(getattr(model, "model_steps", 0)),
         "conditions": {"train": num_conditions, "test": num_test}, "versions": package_versions(),
         "wall_s": round(time.perf_counter() - started, 3), "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
