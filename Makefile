@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -c constraints.txt torch
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,baselines]"
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,baselines,distributed]"
 	touch $(STAMP)
 
 demo: $(STAMP)
