@@ -206,17 +206,19 @@ def report(env_ids: list[str], iteration_targets: dict[str, int]) -> None:
               for e in env_ids]
     lines += ["python scripts/bench_insertion.py --report", "```", "",
               f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, 2 cores "
-              "shared with other jobs (niced) during the runs, so absolute times are high; the update/sampling "
-              "ratios compare two phases of the same process. One process, runs in sequence. 'Success' is the "
+              "shared with other jobs; the update/sampling ratios compare two phases of the same process. One "
+              "process, runs in sequence; sampling runs on one thread, the update on one per core. 'Success' is the "
               "deterministic (noise-free) controller of every training "
               "condition inserting the peg (the env's `is_success`), evaluated after each iteration; the sample "
               "columns are the noisy training episodes.", "",
-              "The `lqr_flm_prior` runs were re-made at commit 8b46e4e (--variants lqr_flm_prior), after sampling "
-              "became 3.6× faster (no per-step deep copies in the VecEnv, leaner env.step) and the dynamics fit 3× "
-              "faster: their episodes to success came out identical to the earlier runs, their update/sampling ratio "
-              "rose from 0.55 (2-D) / 0.89 (3-D) because the sampling it is measured against shrank more than the "
-              "update. The other variants' runs are the earlier ones (slower sampler), so their ratios are not "
-              "comparable with lqr_flm_prior's.", ""]
+              "The `lqr_flm_prior` runs and the fit micro-benchmark were re-made at commit 7413a7e "
+              "(--variants lqr_flm_prior; `--fit-benchmark`) with the other jobs on the machine paused (load "
+              "average ≈ 1.3, this process's own two threads), after the update became about 1.4× faster: "
+              "conditions fitted and solved in threads, one condition at a time, state-only marginals in the η "
+              "search, the last step's Laplace estimate reused, no re-validation of the GMM's consumed initial "
+              "values. Their episodes to success and final costs came out identical to the earlier runs. The "
+              "other variants' runs are older (a 3.6× slower sampler, the slower update), so their ratios are "
+              "not comparable with lqr_flm_prior's.", ""]
     fig, axes = plt.subplots(2, len(env_ids), figsize=(6 * len(env_ids), 7), squeeze=False)
     for col, env_id in enumerate(env_ids):
         target = iteration_targets[env_id]
