@@ -112,15 +112,32 @@ class GMMPrior:
 
     @staticmethod
     def tuples(X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """The mixture's data points per sample and step, ``(N, steps, D)``: here (x_t, u_t, x_{t+1}), t < T−1
+        (a subclass over other tuples overrides this and :meth:`_eval_points`)."""
         return np.concatenate([X[:, :-1], U[:, :-1], X[:, 1:]], axis=2)
+
+    @staticmethod
+    def _eval_points(X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """:meth:`tuples` with a leading column of ones, ``(N, steps, D + 1)``, written in place (no concatenate)."""
+        N, T, dX = X.shape
+        dU = U.shape[2]
+        pts = np.empty((N, T - 1, 2 * dX + dU + 1))  # [1, x_t, u_t, x_{t+1}]: the 1 picks up the components' offsets
+        pts[..., 0] = 1.0
+        pts[..., 1:dX + 1], pts[..., dX + 1:dX + dU + 1], pts[..., dX + dU + 1:] = X[:, :-1], U[:, :-1], X[:, 1:]
+        return pts
 
     def update(self, X: np.ndarray, U: np.ndarray) -> None:
         """Add trajectories ``(N, T, ·)`` to the window (keeping the last ``max_samples``) and refit."""
         self.X = X if self.X is None else np.concatenate([self.X, X])
         self.U = U if self.U is None else np.concatenate([self.U, U])
         self.X, self.U = self.X[-self.max_samples:], self.U[-self.max_samples:]  # fixes the original's off-by-one
+        self.refit()
+
+    def refit(self) -> None:
+        """Fit the mixture again to the window's tuples (warm-started from the last fit)."""
         from sklearn.exceptions import ConvergenceWarning  # imported here: scikit-learn takes seconds to import
-        points = self.tuples(self.X, self.U).reshape(-1, 2 * X.shape[2] + U.shape[2])
+        tuples = self.tuples(self.X, self.U)
+        points = tuples.reshape(-1, tuples.shape[-1])
         if self.max_points is not None and len(points) > self.max_points:
             points = points[::-(-len(points) // self.max_points)]
         K = int(max(2, min(self.max_clusters, len(points) // self.min_samples_per_cluster)))
@@ -208,13 +225,9 @@ class GMMPrior:
         """
         if self.gmm is None:
             raise RuntimeError("The GMM prior has no data yet; call update() first.")
-        N, T, dX = X.shape
-        dU = U.shape[2]
-        D = 2 * dX + dU
-        pts = np.empty((N, T - 1, D + 1))  # [1, x_t, u_t, x_{t+1}]: the 1 picks up the components' offsets
-        pts[..., 0] = 1.0
-        pts[..., 1:dX + 1], pts[..., dX + 1:dX + dU + 1], pts[..., dX + dU + 1:] = X[:, :-1], U[:, :-1], X[:, 1:]
-        log_joint = self._log_joint(pts.reshape(-1, D + 1)).reshape(N, T - 1, -1)
+        pts = self._eval_points(X, U)
+        N, steps, D = pts.shape[0], pts.shape[1], pts.shape[2] - 1
+        log_joint = self._log_joint(pts.reshape(-1, D + 1)).reshape(N, steps, -1)
         mu0, second = self._collapse(log_joint)
         n0 = (self.n_points - 2 - D) / self.n_points * self.strength
         m = self.strength
