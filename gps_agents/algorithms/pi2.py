@@ -17,14 +17,9 @@ import torch as th
 from stable_baselines3.common.vec_env import VecEnv
 
 from gps_agents.algorithms.local_base import LocalControllerAlgorithm
-from gps_agents.linear_gaussian import LinearGaussianController, stack_controllers
-from gps_agents.local.pi2 import cost_to_go, kl_to_uniform, pi2_temperature, pi2_weights, weighted_controller
+from gps_agents.linear_gaussian import stack_controllers
+from gps_agents.local.pi2 import pi2_update
 from gps_agents.sampling import TrajectorySamples
-
-
-def feedforward_actions(controllers: LinearGaussianController, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-    """u_{i,t} − K_t x_{i,t} for samples ``(N, T, ·)`` of one condition's controller."""
-    return U - np.einsum("tij,ntj->nti", controllers.K, X)
 
 
 class PI2(LocalControllerAlgorithm):
@@ -93,13 +88,10 @@ class PI2(LocalControllerAlgorithm):
         h = self.hyper
         new, temperatures, kls = [], [], []
         for m in range(self.task.num_conditions):
-            prev = self.controllers[m]
-            S = cost_to_go(samples.cost[m])
-            eta = pi2_temperature(S, h["kl_threshold"], h["min_temperature"])
-            weights = pi2_weights(S, eta)
-            actions = feedforward_actions(prev, samples.X[m], samples.U[m])
-            new.append(weighted_controller(prev, actions, weights, h["covariance_damping"]))
+            controller, eta, kl = pi2_update(self.controllers[m], samples.X[m], samples.U[m], samples.cost[m],
+                                             h["kl_threshold"], h["covariance_damping"], h["min_temperature"])
+            new.append(controller)
             temperatures.append(np.mean(eta))
-            kls.append(np.mean(kl_to_uniform(weights)))
+            kls.append(np.mean(kl))
         self._set_controllers(stack_controllers(new))
         return {"train/temperature": float(np.mean(temperatures)), "train/weights_kl": float(np.mean(kls))}

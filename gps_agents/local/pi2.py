@@ -110,3 +110,25 @@ def noise_weighted_controller(lqr: LinearGaussianController, noise: np.ndarray, 
         c_hat = np.einsum("nt,nti,ntj->tij", weights, spread, spread)
         cov = lqr.chol @ c_hat @ np.swapaxes(lqr.chol, -1, -2) + 1e-8 * np.eye(lqr.dU)
     return LinearGaussianController.from_covariance(lqr.K.copy(), k, cov)
+
+
+def pi2_update(prev: LinearGaussianController, X: np.ndarray, U: np.ndarray, cost: np.ndarray, kl_threshold: float,
+               covariance_damping: float, min_temperature: float = 1e-3
+               ) -> tuple[LinearGaussianController, np.ndarray, np.ndarray]:
+    """One PI2 update of one condition's controller from its samples (the steps of the module docstring).
+
+    :param prev: the controller whose gains are kept and whose feedforward the samples explored, ``(T, ...)``.
+    :param X: sampled states ``(N, T, dX)``.
+    :param U: sampled actions ``(N, T, dU)``.
+    :param cost: per-step costs ``(N, T)``.
+    :param kl_threshold: KL(weights ‖ uniform) per step, in nats.
+    :param covariance_damping: see :func:`weighted_controller`.
+    :param min_temperature: lower bound of η_t.
+    :returns: the new controller, the temperatures η_t ``(T,)`` and the weights' KL to uniform ``(T,)``.
+    """
+    S = cost_to_go(cost)
+    eta = pi2_temperature(S, kl_threshold, min_temperature)
+    weights = pi2_weights(S, eta)
+    actions = U - np.einsum("tij,ntj->nti", prev.K, X)  # the feedforward parts u − K x
+    return weighted_controller(prev, actions, weights, covariance_damping), eta, kl_to_uniform(weights)
+
