@@ -34,10 +34,8 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from gps_agents.algorithms.local_base import LocalControllerAlgorithm
 from gps_agents.algorithms.lqr_flm import LQRFLM, dynamics_hyperparameters
-from gps_agents.linear_gaussian import stack_controllers
-from gps_agents.local.kl_step import kl_constrained_step, stack_dynamics
-from gps_agents.local.per_step_kl import per_step_kl_step
-from gps_agents.local.pi2 import cost_to_go, kl_to_uniform, noise_weighted_controller, pi2_temperature, pi2_weights
+from gps_agents.local.kl_step import stack_dynamics
+from gps_agents.local.pilqr import lqr_step, res_percent_step_mult, residual_pi2
 from gps_agents.local.residual import replay_model_cost, residual_ratio
 from gps_agents.sampling import TrajectorySamples
 
@@ -202,29 +200,13 @@ class PILQR(LQRFLM):
         if self.iteration > 0 and h["step_rule"] == "res_percent":
             self._adjust_step_by_residual(ratio)
         epsilon = self.kl_schedule * self.step_mult
-        if h["cons_per_step"]:
-            step = per_step_kl_step(self.controllers, dynamics, cost.Cm, cost.cv, epsilon, self.eta,
-                                    iteration=self.iteration)
-            kl_total = step.kl.sum(-1)
-        else:
-            step = kl_constrained_step(self.controllers, dynamics, cost.Cm, cost.cv, epsilon.sum(-1), self.eta,
-                                       iteration=self.iteration)
-            kl_total = step.kl
+        step, kl_total = lqr_step(self.controllers, dynamics, cost, epsilon, self.eta, h["cons_per_step"],
+                                  self.iteration)
         lqr_done = time.perf_counter()
-        new, temperatures, weights_kl = [], [], []
-        for m in range(task.num_conditions):
-            S_residual = cost_to_go(residual[m])
-            # the original's temperature from the full cost, but never so low that the residual's weights
-            # exceed the KL threshold: where the model misses a lot (a residual that varies more than the cost,
-            # in contact), the full-cost η put all weight on one sample and collapsed Σ to ~1e-160 on Insertion2D
-            eta = np.maximum(pi2_temperature(cost_to_go(samples.cost[m]), h["kl_threshold"], h["min_temperature"]),
-                             pi2_temperature(S_residual, h["kl_threshold"], h["min_temperature"]))
-            weights = pi2_weights(S_residual, eta)
-            new.append(noise_weighted_controller(step.controller[m], samples.noise[m], weights, h["covariance_damping"]))
-            temperatures.append(np.mean(eta))
-            weights_kl.append(np.mean(kl_to_uniform(weights)))
+        new, temperatures, weights_kl = residual_pi2(step.controller, samples.cost, residual, samples.noise,
+                                                     h["kl_threshold"], h["covariance_damping"], h["min_temperature"])
         self.eta = step.eta
-        self._set_controllers(stack_controllers(new))
+        self._set_controllers(new)
         done = time.perf_counter()
         return {
             "train/residual_ratio": float(np.mean(ratio[:, 0])), "train/kl": float(np.mean(kl_total)),
@@ -236,9 +218,7 @@ class PILQR(LQRFLM):
         }
 
     def _adjust_step_by_residual(self, ratio: np.ndarray) -> None:
-        """``res_percent``: shrink the LQR step where the model misses much of the cost, grow it where it misses little."""
+        """``res_percent`` (:func:`~gps_agents.local.pilqr.res_percent_step_mult`) on this agent's multipliers."""
         h = self.hyper
-        if not h["cons_per_step"]:  # one multiplier for the trajectory, from the whole-trajectory share
-            ratio = np.repeat(ratio[:, :1], ratio.shape[1], axis=1)
-        factor = np.where(ratio > h["res_ratio_dec"], 0.5, np.where(ratio < h["res_ratio_inc"], 2.0, 1.0))
-        self.step_mult = np.clip(self.step_mult * factor, self.min_mult_schedule, self.max_mult_schedule)
+        self.step_mult = res_percent_step_mult(self.step_mult, ratio, h["res_ratio_dec"], h["res_ratio_inc"],
+                                               self.min_mult_schedule, self.max_mult_schedule, h["cons_per_step"])
