@@ -69,6 +69,8 @@ class TrajectoryAlgorithm(BaseAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type]] = {"TVLGPolicy": TVLGPolicy}
     policy: TVLGPolicy
+    #: whether the policy acts on the Markov state (TVLG controllers) rather than on the observation (a network)
+    acts_on_state: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -118,7 +120,7 @@ class TrajectoryAlgorithm(BaseAlgorithm):
             if self.env is None:
                 raise ValueError("An agent needs an env to be set up (pass env=...).")
             self.task = TaskInfo.from_vec_env(self.env, self._conditions_arg, self._horizon_arg)
-        if self.observation_space.shape != (self.task.state_dim,):
+        if self.acts_on_state and self.observation_space.shape != (self.task.state_dim,):
             raise ValueError(
                 f"TVLG agents act on the Markov state, but this env's observation {self.observation_space.shape} "
                 f"is not its state ({self.task.state_dim},). Let the env observe its state, or use MDGPS/GPS, "

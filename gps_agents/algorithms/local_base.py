@@ -90,9 +90,8 @@ class LocalControllerAlgorithm(TrajectoryAlgorithm):
 
     # ------------------------------------------------------------------ setup
     def _setup_agent(self) -> None:
-        self.controllers = self._initial_controllers()
+        self._set_controllers(self._initial_controllers())
         self._setup_local()
-        self.policy.set_controllers(self.controllers, self.task.x0)
 
     def _setup_local(self) -> None:
         """The subclass's own state (dual variables, priors, …)."""
@@ -109,6 +108,7 @@ class LocalControllerAlgorithm(TrajectoryAlgorithm):
         return LinearGaussianController.constant(T, task.state_dim, dU, 0.0, h["init_var"], (M,))
 
     def _set_controllers(self, controllers: LinearGaussianController) -> None:
+        """Install new local controllers (and hand them to the TVLG policy that acts with them)."""
         self.controllers = controllers
         self.policy.set_controllers(controllers, self.task.x0)
 
