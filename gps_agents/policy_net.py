@@ -1,0 +1,192 @@
+"""The global neural-network policy of MDGPS and GPS: an MLP with a Gaussian output of diagonal covariance.
+
+π_θ(u | o) = N(μ_θ(o), diag(σ²)) reads the env's *observation* o (which may be "blind"), not the Markov state.
+It is taught by the local controllers p(u | x) = N(K x + k, Σ) (reference/gps_codebase.md §2.13): the S-step
+minimises Σ_{i,t} KL(π_θ(u | o_{i,t}) ‖ p(u | x_{i,t})) over the samples. In μ_θ that KL is the
+precision-weighted regression
+
+    L(θ) = 1/(2B) Σ_b w_b (u_b − μ_θ(o_b))ᵀ P_b (u_b − μ_θ(o_b)),     u_b = K x_b + k, P_b = Σ⁻¹,
+
+(:func:`precision_weighted_loss`), fitted with Adam and weight decay; in σ² it has the closed-form minimiser
+σ_j² = 1 / mean_b (P_b)_jj (:func:`closed_form_variance`). Inputs are normalised by the fit data's mean and
+standard deviation, stored with the policy as buffers (so ``state_dict`` saves them).
+
+Deliberate differences from the original (cbfinn/gps ``policy_opt_tf``): the normaliser is recomputed at every
+fit, with the first layer re-parametrised so that the function the network computes is unchanged (the original
+froze the first fit's statistics forever, which a task whose states spread later outgrows); the observation is
+never normalised in place (the original's ``act`` did so, and normalised on-policy samples twice); Adam starts
+afresh at every fit (the fit is then a function of the data, the weights and the seed alone, so a resumed run
+repeats it exactly).
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from torch import nn
+
+ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
+
+
+def precision_weighted_loss(mean: th.Tensor, target: th.Tensor, precision: th.Tensor) -> th.Tensor:
+    """1/(2B) Σ_b (u_b − μ_b)ᵀ P_b (u_b − μ_b): the part of mean_b KL(N(μ_b, Σ_π) ‖ N(u_b, P_b⁻¹)) that depends on μ.
+
+    :param mean: network means μ_b ``(B, dU)``.
+    :param target: the controllers' mean actions u_b ``(B, dU)``.
+    :param precision: their precisions, weights folded in, ``(B, dU, dU)``.
+    """
+    diff = target - mean
+    return 0.5 * th.einsum("bi,bij,bj->", diff, precision, diff) / diff.shape[0]
+
+
+def normalized_weights(weights: np.ndarray) -> np.ndarray:
+    """The original's robust sample weights: scaled to mean 1, capped at twice the median of those above 1e-2,
+    then divided by that median (so typical weights are 1 and none dominates)."""
+    w = np.asarray(weights, dtype=np.float64).ravel()
+    w = w * (w.size / w.sum())
+    median = np.median(w[w > 1e-2])
+    return np.minimum(w, 2.0 * median) / median
+
+
+def closed_form_variance(precision: np.ndarray, weights: np.ndarray, ent_reg: float = 0.0) -> np.ndarray:
+    """σ² = 1 / diag(A), A = (Σ_b P_b + 2 B ent_reg 𝟙) / Σ_b w_b: the diagonal Σ_π minimising the mean KL
+    (with ``ent_reg`` = 0 and unit weights, 1 / mean_b (P_b)_jj).
+
+    :param precision: the controllers' precisions, *without* the weights, ``(B, dU, dU)``.
+    :param weights: the normalised weights ``(B,)``.
+    :param ent_reg: entropy regularisation of the original (0 by default).
+    """
+    B, dU = precision.shape[0], precision.shape[-1]
+    A = (precision.sum(0) + 2.0 * B * ent_reg * np.ones((dU, dU))) / weights.sum()
+    return 1.0 / np.diag(A)
+
+
+class GaussianMLPPolicy(BasePolicy):
+    """π_θ(u | o) = N(μ_θ(o), diag(σ²)) behind SB3's ``predict``.
+
+    :param observation_space: the env's (flat Box) observation space: what the policy sees.
+    :param action_space: a Box action space.
+    :param lr_schedule: unused (SB3 signature).
+    :param net_arch: hidden layer sizes; ``[]`` gives a linear policy.
+    :param activation: ``"relu"``, ``"tanh"`` or ``"elu"``.
+    :param init_var: σ² before the first fit (the original's ``init_var``).
+    :param iterations: Adam steps per fit (S-step).
+    :param batch_size: samples per Adam step.
+    :param learning_rate: Adam's step size.
+    :param weight_decay: L2 weight on all parameters (the original's 0.005).
+    :param ent_reg: entropy regularisation of the closed-form variance.
+    :param num_conditions: unused (the agents pass it to every policy).
+    :param horizon: unused (likewise).
+    """
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Box, lr_schedule=None,
+                 net_arch: list[int] | tuple[int, ...] = (64, 64), activation: str = "relu", init_var: float = 0.1,
+                 iterations: int = 2000, batch_size: int = 64, learning_rate: float = 1e-3,
+                 weight_decay: float = 0.005, ent_reg: float = 0.0, num_conditions: int | None = None,
+                 horizon: int | None = None) -> None:
+        super().__init__(observation_space, action_space)
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+            raise TypeError(f"GaussianMLPPolicy needs a flat Box observation; got {observation_space}.")
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"Unknown activation {activation!r}; choose one of {sorted(ACTIVATIONS)}.")
+        if init_var <= 0 or iterations < 0 or batch_size < 1:
+            raise ValueError("init_var must be positive, iterations non-negative and batch_size positive.")
+        dO, dU = observation_space.shape[0], action_space.shape[0]
+        sizes = [dO, *(int(n) for n in net_arch), dU]
+        layers: list[nn.Module] = []
+        for i, (n_in, n_out) in enumerate(itertools.pairwise(sizes)):
+            layers.append(nn.Linear(n_in, n_out, dtype=th.float64))
+            if i < len(sizes) - 2:
+                layers.append(ACTIVATIONS[activation]())
+        self.net = nn.Sequential(*layers)
+        self.register_buffer("obs_mean", th.zeros(dO, dtype=th.float64))
+        self.register_buffer("obs_std", th.ones(dO, dtype=th.float64))
+        self.register_buffer("variance", th.full((dU,), float(init_var), dtype=th.float64))
+        self.fit_settings = {"iterations": int(iterations), "batch_size": int(batch_size),
+                             "learning_rate": float(learning_rate), "weight_decay": float(weight_decay),
+                             "ent_reg": float(ent_reg)}
+
+    # ------------------------------------------------------------------ acting
+    def forward(self, obs: th.Tensor, deterministic: bool = True) -> th.Tensor:
+        """μ_θ(o) for observations ``(B, dO)``."""
+        return self.net((obs.to(th.float64) - self.obs_mean) / self.obs_std)
+
+    def _predict(self, observation: th.Tensor, deterministic: bool = False) -> th.Tensor:
+        mean = self.forward(observation)
+        if deterministic:
+            return mean
+        return mean + th.sqrt(self.variance) * th.randn_like(mean)
+
+    def mean_actions(self, obs: np.ndarray) -> np.ndarray:
+        """μ_θ(o) for observations ``(..., dO)`` as a numpy array ``(..., dU)``."""
+        obs = np.asarray(obs, dtype=np.float64)
+        with th.no_grad():
+            out = self.forward(th.as_tensor(obs.reshape(-1, obs.shape[-1])))
+        return out.numpy().reshape(*obs.shape[:-1], -1)
+
+    @property
+    def std(self) -> np.ndarray:
+        """σ ``(dU,)``."""
+        return np.sqrt(self.variance.numpy())
+
+    # ------------------------------------------------------------------ fitting
+    def renormalize(self, obs: np.ndarray) -> None:
+        """Set the input normaliser to the mean and std (floored at 1e-3) of ``obs (B, dO)``, changing the first
+        layer so that the network computes the same function: W' = W diag(s'/s), b' = b + W (m' − m)/s."""
+        mean = th.as_tensor(obs.mean(0))
+        std = th.as_tensor(np.maximum(obs.std(0), 1e-3))
+        first = self.net[0]
+        with th.no_grad():
+            first.bias += first.weight @ ((mean - self.obs_mean) / self.obs_std)
+            first.weight *= (std / self.obs_std)[None, :]
+            self.obs_mean.copy_(mean)
+            self.obs_std.copy_(std)
+
+    def fit(self, obs: np.ndarray, target_mean: np.ndarray, target_precision: np.ndarray,
+            rng: np.random.Generator, weights: np.ndarray | None = None) -> dict[str, Any]:
+        """The S-step: regress μ_θ onto the controllers' mean actions and set σ² in closed form.
+
+        :param obs: observations ``(..., dO)`` (any leading axes: conditions, samples, steps).
+        :param target_mean: the controllers' mean actions at those samples ``(..., dU)``.
+        :param target_precision: their precisions ``(..., dU, dU)``.
+        :param rng: draws the minibatch order (one permutation per fit, cycled as in the original).
+        :param weights: per-sample weights ``(...)`` (default uniform; normalised by :func:`normalized_weights`).
+        :returns: the loss on all the data before and after the fit.
+        """
+        s = self.fit_settings
+        dO, dU = obs.shape[-1], target_mean.shape[-1]
+        obs = np.asarray(obs, dtype=np.float64).reshape(-1, dO)
+        mu = th.as_tensor(np.asarray(target_mean, dtype=np.float64).reshape(-1, dU))
+        prc = np.asarray(target_precision, dtype=np.float64).reshape(-1, dU, dU)
+        w = normalized_weights(np.ones(len(obs)) if weights is None else weights)
+        weighted_prc = th.as_tensor(w[:, None, None] * prc)
+        self.renormalize(obs)
+        o = th.as_tensor(obs)
+        threads = th.get_num_threads()
+        th.set_num_threads(1)  # a small net: more threads only contend (the dynamics fits run single-threaded too)
+        try:
+            self.set_training_mode(True)
+            with th.no_grad():
+                loss_before = float(precision_weighted_loss(self.forward(o), mu, weighted_prc))
+            optimizer = th.optim.Adam(self.net.parameters(), lr=s["learning_rate"], weight_decay=s["weight_decay"])
+            B = min(s["batch_size"], len(obs))
+            order = th.as_tensor(rng.permutation(len(obs)))
+            batches = len(obs) // B
+            for i in range(s["iterations"]):
+                idx = order[(i % batches) * B:(i % batches + 1) * B]
+                loss = precision_weighted_loss(self.forward(o[idx]), mu[idx], weighted_prc[idx])
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+            self.set_training_mode(False)
+            with th.no_grad():
+                loss_after = float(precision_weighted_loss(self.forward(o), mu, weighted_prc))
+        finally:
+            th.set_num_threads(threads)
+        self.variance.copy_(th.as_tensor(closed_form_variance(prc, w, s["ent_reg"])))
+        return {"loss_before": loss_before, "loss_after": loss_after}
