@@ -1,0 +1,104 @@
+"""KL divergences between linear-Gaussian controllers and the global policy, measured on the samples, and the
+KL-bounded step towards a linear-Gaussian reference π̄ that needs no dynamics model.
+
+With states x_{i,t} from samples instead of model marginals, E_x[KL(p(u|x) ‖ q(u|x))] is still exact for two
+linear-Gaussian policies, because it is quadratic in x: the sample mean and covariance of x_t go where
+:func:`~gps_agents.lqr.trajectory_kl` takes the forward pass's marginals (:func:`sample_kl`).
+
+:func:`kl_bounded_towards` is the model-free counterpart of the KL-constrained LQR step: given an improved
+controller p (e.g. PI2's) and the reference π̄, it solves
+
+    min_q Σ_t E_x[KL(q ‖ p)]   s.t.   Σ_t E_x[KL(q ‖ π̄)] ≤ ε,
+
+whose solution is the geometric mixture q_α ∝ p^{1−α} π̄^α, again linear-Gaussian (:func:`geometric_mixture`); the
+KL to π̄ falls monotonically from KL(p ‖ π̄) at α = 0 to 0 at α = 1, so α is found by bisection.
+
+:func:`policy_controller_kl` is the S-step's objective, Σ_t KL(π_θ(u|o) ‖ p(u|x)) per sample, for the network's
+diagonal Gaussian.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from gps_agents.linear_gaussian import LinearGaussianController, spd_inverse
+from gps_agents.lqr import StateActionMarginals, trajectory_kl
+
+
+class BoundedStep(NamedTuple):
+    """Outcome of :func:`kl_bounded_towards`."""
+
+    controller: LinearGaussianController  #: q_α ``(T, ...)``
+    alpha: float  #: the mixing weight of the reference (0: p itself)
+    kl: float  #: Σ_t E_x[KL(q_α ‖ π̄)] on the samples
+
+
+def sample_marginals(X: np.ndarray) -> StateActionMarginals:
+    """The samples' state mean and (1/N) covariance per step, ``X (..., N, T, dX)``, as marginals of x only."""
+    mean = X.mean(axis=-3)
+    centred = X - mean[..., None, :, :]
+    cov = np.einsum("...nti,...ntj->...tij", centred, centred) / X.shape[-3]
+    return StateActionMarginals(mean, cov)
+
+
+def sample_kl(new: LinearGaussianController, ref: LinearGaussianController, X: np.ndarray) -> np.ndarray:
+    """Per-step E_{x ~ samples}[KL(new(u|x) ‖ ref(u|x))], ``(..., T)``.
+
+    :param new: ``(..., T, ...)``.
+    :param ref: ``(..., T, ...)``.
+    :param X: the states the expectation runs over ``(..., N, T, dX)``.
+    """
+    return trajectory_kl(new, ref, sample_marginals(X))
+
+
+def geometric_mixture(p: LinearGaussianController, q: LinearGaussianController, alpha: float) -> LinearGaussianController:
+    """p^{1−α} q^α, normalised: precision (1−α)P_p + αP_q, gains and offsets precision-weighted."""
+    P = (1.0 - alpha) * p.precision + alpha * q.precision
+    Pp, Pq = (1.0 - alpha) * p.precision, alpha * q.precision
+    cov = spd_inverse(P)
+    K = cov @ (Pp @ p.K + Pq @ q.K)
+    k = np.einsum("...ij,...j->...i", cov, np.einsum("...ij,...j->...i", Pp, p.k) + np.einsum("...ij,...j->...i", Pq, q.k))
+    return LinearGaussianController.from_precision(K, k, P)
+
+
+def kl_bounded_towards(p: LinearGaussianController, ref: LinearGaussianController, X: np.ndarray, epsilon: float,
+                       iterations: int = 40) -> BoundedStep:
+    """The controller closest to ``p`` whose KL to ``ref`` on the samples' states is at most ε (see the module).
+
+    :param p: the improved controller ``(T, ...)``.
+    :param ref: the reference π̄ ``(T, ...)``.
+    :param X: sampled states ``(N, T, dX)``.
+    :param epsilon: the bound on Σ_t E_x[KL(q ‖ π̄)].
+    :param iterations: bisection steps on α (40 give α to 1e-12).
+    """
+    kl = float(sample_kl(p, ref, X).sum())
+    if kl <= epsilon:
+        return BoundedStep(p, 0.0, kl)
+    lo, hi = 0.0, 1.0
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if sample_kl(geometric_mixture(p, ref, mid), ref, X).sum() > epsilon:
+            lo = mid
+        else:
+            hi = mid
+    q = geometric_mixture(p, ref, hi)  # the end that satisfies the bound
+    return BoundedStep(q, hi, float(sample_kl(q, ref, X).sum()))
+
+
+def policy_controller_kl(policy_mean: np.ndarray, policy_var: np.ndarray, controller: LinearGaussianController,
+                         X: np.ndarray) -> np.ndarray:
+    """KL(N(μ_θ(o), diag σ²) ‖ N(K x + k, Σ)) at every sample and step, ``(N, T)``.
+
+    :param policy_mean: the network's means ``(N, T, dU)``.
+    :param policy_var: its variance σ² ``(dU,)``.
+    :param controller: the local controller ``(T, ...)``.
+    :param X: the states ``(N, T, dX)``.
+    """
+    diff = np.einsum("tij,ntj->nti", controller.K, X) + controller.k - policy_mean
+    P = controller.precision
+    maha = np.einsum("nti,tij,ntj->nt", diff, P, diff)
+    trace = np.einsum("tjj,j->t", P, policy_var)
+    logdet_c = 2.0 * np.log(np.diagonal(controller.chol, axis1=-2, axis2=-1)).sum(-1)
+    return 0.5 * (maha + trace - controller.dU + logdet_c - np.log(policy_var).sum())
