@@ -59,6 +59,11 @@ def horizon_schedule(value: float | list[float] | tuple[float, ...], horizon: in
     return out
 
 
+def schedule_value(value: float | list[float] | tuple[float, ...]) -> float | list[float]:
+    """A schedule argument as JSON likes it (saved with the agent): a float or a list of floats."""
+    return float(value) if np.ndim(value) == 0 else [float(x) for x in value]
+
+
 class PILQR(LQRFLM):
     """PILQR: per-step KL-constrained LQR on fitted dynamics, then PI2 on the residual cost.
 
@@ -152,9 +157,6 @@ class PILQR(LQRFLM):
             raise ValueError(f"kl_threshold must be positive, got {kl_threshold}.")
         if num_samples < 2:
             raise ValueError(f"PILQR reweights samples: it needs at least 2 per condition, got {num_samples}.")
-
-        def schedule_value(v):  # JSON-friendly: a float or a list
-            return float(v) if np.ndim(v) == 0 else [float(x) for x in v]
 
         hyper = {
             "kl_step": schedule_value(kl_step), "min_step_mult": schedule_value(min_step_mult),

@@ -1,0 +1,405 @@
+"""``MDGPS``: mirror-descent guided policy search (Montgomery & Levine 2016): local controllers teach a neural
+network. The original's ``AlgorithmMDGPS`` (``local="lqr_flm"``), ``AlgorithmMDGPSPILQR`` (``local="pilqr"``,
+Chebotar et al. 2017) and ``AlgorithmPIGPS`` (``local="pi2"``, Chebotar et al. 2016); reference/gps_codebase.md
+§2.11, §2.13.
+
+One iteration:
+
+1. N episodes per condition from the local controllers (off-policy, the default) or, from the second iteration
+   on, from the network (``sample_on_policy``);
+2. (``lqr_flm``, ``pilqr``) the cost's quadratic expansion and the dynamics fit with the GMM prior, as LQRFLM;
+3. the policy linearisation π̄ per condition (:mod:`gps_agents.policy_linearization`). In the first iteration,
+   before the network has been taught anything, π̄ is the initial controllers themselves (the original first
+   fitted the network to them and so trained it twice in that iteration);
+4. the step rule: ``laplace`` or ``mc`` (predicted against actual improvement, one step for all conditions,
+   from Laplace estimates under the fitted models or from the sampled costs), PILQR's ``res_percent``, or
+   ``const``;
+5. C-step: each local controller lowers its cost within ε of π̄. ``lqr_flm``: the KL-constrained LQR step with
+   π̄ as anchor (:func:`~gps_agents.local.kl_step.kl_constrained_step`); ``pilqr``: PILQR's LQR step anchored at π̄,
+   then PI2 on the residual cost (:mod:`gps_agents.local.pilqr`); ``pi2``: PI2 on the samples, then the KL-bounded
+   step towards π̄ (:func:`~gps_agents.local.policy_kl.kl_bounded_towards`), since PI2 has no model to put the
+   anchor in;
+6. S-step: the network is fitted to the new controllers' mean actions at the sampled states, precision-weighted
+   (:meth:`GaussianMLPPolicy.fit <gps_agents.policy_net.GaussianMLPPolicy.fit>`).
+
+``predict`` acts with the network, from the observation alone; the local controllers are kept (and saved) for
+training only.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.vec_env import VecEnv
+
+from gps_agents.algorithms.local_base import LocalControllerAlgorithm
+from gps_agents.algorithms.lqr_flm import LQRFLM, dynamics_hyperparameters, new_step_multiplier
+from gps_agents.algorithms.pilqr import horizon_schedule, schedule_value
+from gps_agents.cost import QuadraticCost
+from gps_agents.dynamics import LinearGaussianDynamics
+from gps_agents.linear_gaussian import (
+    LinearGaussianController,
+    controller_arrays,
+    controller_from_arrays,
+    stack_controllers,
+)
+from gps_agents.local.kl_step import kl_constrained_step, stack_dynamics
+from gps_agents.local.pi2 import pi2_update
+from gps_agents.local.pilqr import lqr_step, res_percent_step_mult, residual_pi2
+from gps_agents.local.policy_kl import kl_bounded_towards, policy_controller_kl
+from gps_agents.local.residual import replay_model_cost, residual_ratio
+from gps_agents.lqr import expected_cost, forward_pass
+from gps_agents.policy_linearization import PolicyGMMPrior, linearize_policy
+from gps_agents.policy_net import GaussianMLPPolicy
+from gps_agents.sampling import ControllerFn, TrajectorySamples
+
+#: step rules each local update supports (``laplace`` and ``mc`` need the fitted model's predicted improvement)
+STEP_RULES = {"lqr_flm": ("laplace", "mc", "const"), "pilqr": ("res_percent", "const"), "pi2": ("const",)}
+#: per-local defaults of the arguments left ``None``: the original's ALG_MDGPS, ALG_MDGPS_PILQR and PIGPS settings
+LOCAL_DEFAULTS = {
+    "lqr_flm": {"num_samples": 5, "kl_step": 0.2, "min_step_mult": 0.01, "max_step_mult": 10.0,
+                "step_rule": "laplace", "smooth_noise": True},
+    "pilqr": {"num_samples": 20, "kl_step": [0.4, 0.2], "min_step_mult": [0.01, 0.5], "max_step_mult": [10.0, 5.0],
+              "step_rule": "res_percent", "smooth_noise": False},
+    "pi2": {"num_samples": 20, "kl_step": 1.0, "min_step_mult": 1.0, "max_step_mult": 1.0, "step_rule": "const",
+            "smooth_noise": False},
+}
+
+
+def laplace_costs(controller: LinearGaussianController, dynamics: list[LinearGaussianDynamics],
+                  cost: QuadraticCost) -> np.ndarray:
+    """Expected total cost of M controllers under their fitted dynamics and quadratic costs ``(M,)``."""
+    F, f, D, x0_mean, x0_cov = stack_dynamics(dynamics)
+    return expected_cost(forward_pass(controller, F, f, D, x0_mean, x0_cov), cost.Cm, cost.cv, cost.cc).sum(-1)
+
+
+class MDGPS(LQRFLM):
+    """MDGPS: a Gaussian MLP policy taught by KL-bounded local controller updates.
+
+    :param policy: ``"GaussianMLPPolicy"`` (alias ``"MlpPolicy"``); its settings (``net_arch``, ``iterations``,
+        ``batch_size``, ``learning_rate``, ``weight_decay``, ``init_var``, …) go in ``policy_kwargs``.
+    :param env: a ``gps/*`` env; its observation (e.g. ``observation="blind"``) is what the network sees.
+    :param local: the C-step: ``"lqr_flm"``, ``"pi2"`` or ``"pilqr"``.
+    :param num_samples: episodes per condition per iteration (default 5 for ``lqr_flm``, 20 otherwise).
+    :param kl_step: KL bound per time step before the multiplier: ε = Σ_t kl_step_t · step_mult (``pilqr``: one
+        bound per step); a scalar, a ``(start, end)`` pair or T values. Default 0.2 (``lqr_flm``), (0.4, 0.2)
+        (``pilqr``), 1.0 (``pi2``, as its PI2 threshold).
+    :param min_step_mult: lower bound of the multiplier (a schedule for ``pilqr``).
+    :param max_step_mult: upper bound of the multiplier (a schedule for ``pilqr``).
+    :param min_mult: lower bound of one ``laplace``/``mc`` update of the multiplier.
+    :param max_mult: upper bound of one such update.
+    :param step_rule: ``"laplace"`` (default of ``lqr_flm``), ``"mc"``, ``"res_percent"`` (``pilqr``) or ``"const"``
+        (``pi2``, which has no model to predict an improvement with).
+    :param sample_on_policy: from the second iteration on, sample from the network instead of the controllers.
+    :param policy_prior: ``"gmm"`` (the prior of the policy linearisation) or ``None`` (plain regression).
+    :param policy_prior_max_samples: trajectories in its window.
+    :param policy_prior_strength: its pseudo-observations.
+    :param policy_sample_mode: ``"add"`` (sliding window) or ``"replace"`` (current samples only).
+    :param res_ratio_dec: ``res_percent``: halve step_mult_t where the residual's share exceeds this.
+    :param res_ratio_inc: ``res_percent``: double it where the share is below this.
+    :param cons_per_step: ``pilqr``: one KL bound per time step.
+    :param kl_threshold: PI2's KL(weights ‖ uniform) per step (``pi2``, ``pilqr``).
+    :param covariance_damping: PI2's covariance damping d.
+    :param min_temperature: lower bound of PI2's temperatures.
+    :param init: initial controller: ``"lqr"`` (hold x_0), ``"pd"`` or ``"zero"``.
+    :param init_var: initial action variance.
+    :param init_stiffness: position stiffness of ``"lqr"`` (the PD gain of ``"pd"``).
+    :param init_stiffness_vel: velocity stiffness relative to the position stiffness.
+    :param init_final_weight: terminal multiplier of ``"lqr"``'s holding cost.
+    :param init_gains: per-joint actuator gains of ``"lqr"``.
+    :param smooth_noise: Gaussian-smooth the exploration noise in time (default: on for ``lqr_flm`` only).
+    :param smooth_noise_var: width of the smoothing filter (steps).
+    :param dynamics_prior: ``"gmm"`` or ``None`` (``lqr_flm`` and ``pilqr``; ``pi2`` fits no dynamics).
+    :param prior_max_clusters: GMM components at most (dynamics and policy priors).
+    :param prior_min_samples_per_cluster: tuples per component (both priors).
+    :param prior_max_samples: trajectories in the dynamics prior's window.
+    :param prior_strength: pseudo-observations of the dynamics prior.
+    :param prior_em_iterations: EM iterations per update of either mixture.
+    :param prior_max_points: fit either mixture on at most this many tuples.
+    :param dynamics_regularization: diagonal added before conditioning the dynamics' joint Gaussian.
+    :param initial_eta: starting η of the dual search.
+    :param conditions: condition labels to train on (default: all training conditions).
+    :param seed: seed of the agent's random numbers (noise, network initialisation, minibatches).
+    :param verbose: 0 silent, 1 training info.
+    :param tensorboard_log: TensorBoard log directory.
+    :param policy_kwargs: arguments of :class:`~gps_agents.policy_net.GaussianMLPPolicy`.
+    :param device: torch device.
+    :param _init_setup_model: build the agent now.
+    """
+
+    policy_aliases: ClassVar[dict[str, type]] = {"GaussianMLPPolicy": GaussianMLPPolicy, "MlpPolicy": GaussianMLPPolicy}
+    policy: GaussianMLPPolicy
+    acts_on_state = False
+
+    def __init__(
+        self,
+        policy: str | type = "GaussianMLPPolicy",
+        env: gym.Env | VecEnv | str | None = None,
+        local: str = "lqr_flm",
+        num_samples: int | None = None,
+        kl_step: float | list[float] | None = None,
+        min_step_mult: float | list[float] | None = None,
+        max_step_mult: float | list[float] | None = None,
+        min_mult: float = 0.1,
+        max_mult: float = 5.0,
+        step_rule: str | None = None,
+        sample_on_policy: bool = False,
+        policy_prior: str | None = "gmm",
+        policy_prior_max_samples: int = 20,
+        policy_prior_strength: float = 1.0,
+        policy_sample_mode: str = "add",
+        res_ratio_dec: float = 0.2,
+        res_ratio_inc: float = 0.05,
+        cons_per_step: bool = True,
+        kl_threshold: float = 1.0,
+        covariance_damping: float = 2.0,
+        min_temperature: float = 1e-3,
+        init: str = "lqr",
+        init_var: float = 1.0,
+        init_stiffness: float = 1.0,
+        init_stiffness_vel: float = 0.5,
+        init_final_weight: float = 1.0,
+        init_gains: list[float] | None = None,
+        smooth_noise: bool | None = None,
+        smooth_noise_var: float = 2.0,
+        dynamics_prior: str | None = "gmm",
+        prior_max_clusters: int = 20,
+        prior_min_samples_per_cluster: int = 40,
+        prior_max_samples: int = 20,
+        prior_strength: float = 1.0,
+        prior_em_iterations: int = 1,
+        prior_max_points: int | None = 1000,
+        dynamics_regularization: float = 1e-6,
+        initial_eta: float = 1.0,
+        conditions: list[Any] | None = None,
+        seed: int | None = None,
+        verbose: int = 0,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        device: th.device | str = "cpu",
+        _init_setup_model: bool = True,
+    ) -> None:
+        if local not in LOCAL_DEFAULTS:
+            raise ValueError(f"Unknown local update {local!r}; choose one of {sorted(LOCAL_DEFAULTS)}.")
+        given = {"num_samples": num_samples, "kl_step": kl_step, "min_step_mult": min_step_mult,
+                 "max_step_mult": max_step_mult, "step_rule": step_rule, "smooth_noise": smooth_noise}
+        d = {k: LOCAL_DEFAULTS[local][k] if v is None else v for k, v in given.items()}
+        if d["step_rule"] not in STEP_RULES[local]:
+            raise ValueError(f"step_rule {d['step_rule']!r} does not go with local={local!r}; choose one of "
+                             f"{STEP_RULES[local]}.")
+        if local != "pilqr" and (np.ndim(d["min_step_mult"]) or np.ndim(d["max_step_mult"])):
+            raise ValueError("min_step_mult and max_step_mult are schedules for local='pilqr' only; give numbers.")
+        if local != "lqr_flm" and d["num_samples"] < 2:
+            raise ValueError(f"local={local!r} reweights samples: it needs at least 2 per condition.")
+        if kl_threshold <= 0:
+            raise ValueError(f"kl_threshold must be positive, got {kl_threshold}.")
+        if policy_prior not in ("gmm", None):
+            raise ValueError(f"policy_prior must be 'gmm' or None, got {policy_prior!r}.")
+        hyper = {
+            "local": local, "kl_step": schedule_value(d["kl_step"]), "min_step_mult": schedule_value(d["min_step_mult"]),
+            "max_step_mult": schedule_value(d["max_step_mult"]), "min_mult": float(min_mult),
+            "max_mult": float(max_mult), "step_rule": d["step_rule"], "sample_on_policy": bool(sample_on_policy),
+            "policy_prior": policy_prior, "policy_prior_max_samples": int(policy_prior_max_samples),
+            "policy_prior_strength": float(policy_prior_strength), "policy_sample_mode": policy_sample_mode,
+            "res_ratio_dec": float(res_ratio_dec), "res_ratio_inc": float(res_ratio_inc),
+            "cons_per_step": bool(cons_per_step), "kl_threshold": float(kl_threshold),
+            "covariance_damping": float(covariance_damping), "min_temperature": float(min_temperature),
+            **dynamics_hyperparameters(dynamics_prior, prior_max_clusters, prior_min_samples_per_cluster,
+                                       prior_max_samples, prior_strength, prior_em_iterations, prior_max_points,
+                                       dynamics_regularization, initial_eta),
+        }
+        self._cost_env = None
+        # LQRFLM's constructor fixes LQR-FLM's own hyperparameters, so go to the shared base directly (as PILQR)
+        LocalControllerAlgorithm.__init__(self, policy, env, int(d["num_samples"]), init, init_var, init_stiffness,
+                                          init_stiffness_vel, init_final_weight, init_gains, bool(d["smooth_noise"]),
+                                          smooth_noise_var, conditions, None, seed, verbose, tensorboard_log,
+                                          policy_kwargs, device, _init_setup_model, hyper)
+
+    def _init_kwargs(self) -> dict[str, Any]:
+        return {**super()._init_kwargs(), "policy_kwargs": dict(self.policy_kwargs)}
+
+    # ------------------------------------------------------------------ setup
+    def _setup_local(self) -> None:
+        super()._setup_local()  # LQR-FLM's: dual variables, step multipliers, dynamics priors
+        h, M, T = self.hyper, self.task.num_conditions, self.task.horizon
+        self.kl_schedule = horizon_schedule(h["kl_step"], T, "kl_step")
+        if h["local"] == "pi2":
+            self.priors = None  # PI2 fits no dynamics
+        if h["local"] == "pilqr":
+            self.min_mult_schedule = horizon_schedule(h["min_step_mult"], T, "min_step_mult")
+            self.max_mult_schedule = horizon_schedule(h["max_step_mult"], T, "max_step_mult")
+            self.eta = np.full((M, T) if h["cons_per_step"] else (M,), h["initial_eta"])
+            self.step_mult = np.ones((M, T))
+        self.policy_priors = None
+        if h["policy_prior"] == "gmm":
+            self.policy_priors = [PolicyGMMPrior(h["prior_max_clusters"], h["prior_min_samples_per_cluster"],
+                                                 h["policy_prior_max_samples"], h["policy_prior_strength"],
+                                                 None if self.seed is None else (self.seed * 1000 + 500 + m) % 2**32,
+                                                 h["prior_em_iterations"], h["prior_max_points"],
+                                                 h["policy_sample_mode"]) for m in range(M)]
+        self.prev_anchor: LinearGaussianController | None = None
+        self.prev_mc: float | None = None
+
+    def _set_controllers(self, controllers: LinearGaussianController) -> None:
+        self.controllers = controllers  # the network acts; the controllers only teach it
+
+    @property
+    def _on_policy_now(self) -> bool:
+        """Whether this iteration samples from the network (never before it has been taught once)."""
+        return self.hyper["sample_on_policy"] and self.iteration > 0
+
+    def _exploration(self) -> tuple[ControllerFn, np.ndarray]:
+        act, noise = super()._exploration()
+        if not self._on_policy_now:
+            return act, noise
+        policy, std = self.policy, self.policy.std
+
+        def act_policy(cond: np.ndarray, t: int, x: np.ndarray, obs: np.ndarray, eps: np.ndarray) -> np.ndarray:
+            return policy.mean_actions(obs) + std * eps
+
+        return act_policy, noise
+
+    # ------------------------------------------------------------------ update
+    def _update_single_threaded(self, samples: TrajectorySamples) -> dict[str, float]:
+        h = self.hyper
+        started = time.perf_counter()
+        model = h["local"] != "pi2"
+        cost = self._quadratic_cost(samples) if model else None
+        dynamics = [self._fit(m, samples) for m in range(self.task.num_conditions)] if model else None
+        fitted = time.perf_counter()
+        anchor = self.linearize(samples) if self.iteration > 0 else self.controllers
+        sampler = anchor_with_policy_noise(anchor, self.policy.variance.numpy()) if self._on_policy_now \
+            else self.controllers
+        linearized = time.perf_counter()
+        values: dict[str, float] = {}
+        if self.prev_anchor is not None and h["step_rule"] in ("laplace", "mc"):
+            values.update(self._adjust_step(samples, anchor, dynamics, cost))
+        c_step = {"lqr_flm": self._c_step_lqr_flm, "pilqr": self._c_step_pilqr, "pi2": self._c_step_pi2}[h["local"]]
+        new, c_values = c_step(samples, sampler, anchor, dynamics, cost)
+        c_done = time.perf_counter()
+        values.update(c_values)
+        values.update(self._s_step(samples, new))
+        if h["step_rule"] in ("laplace", "mc"):  # what the next iteration's step rule compares with
+            self.prev_anchor, self.prev_controllers, self.prev_fit = anchor, new, (dynamics, cost)
+            self.prev_mc = float(samples.total_cost().mean())
+        self._set_controllers(new)
+        values.update({"train/step_mult": float(np.mean(self.step_mult)), "time/fit_s": fitted - started,
+                       "time/linearize_s": linearized - fitted, "time/c_step_s": c_done - linearized,
+                       "time/s_step_s": time.perf_counter() - c_done})
+        return values
+
+    def linearize(self, samples: TrajectorySamples) -> LinearGaussianController:
+        """π̄ of every condition around its samples ``(M, T, ...)`` (updating the policy priors)."""
+        mean = self.policy.mean_actions(samples.obs)
+        var = self.policy.variance.numpy()
+        out = []
+        for m in range(self.task.num_conditions):
+            prior = None
+            if self.policy_priors is not None:
+                self.policy_priors[m].update_policy(samples.X[m], samples.obs[m], self.policy.mean_actions)
+                prior = self.policy_priors[m].eval(samples.X[m], mean[m])
+            out.append(linearize_policy(samples.X[m], mean[m], var, prior))
+        return stack_controllers(out)
+
+    def _adjust_step(self, samples, anchor, dynamics, cost) -> dict[str, float]:
+        """``laplace``/``mc`` (reference §2.11): one predicted and one actual improvement, averaged over conditions."""
+        h = self.hyper
+        prev_dynamics, prev_cost = self.prev_fit
+        prev_laplace = laplace_costs(self.prev_anchor, prev_dynamics, prev_cost).mean()  # π̄ that sampled, old model
+        prev_predicted = laplace_costs(self.prev_controllers, prev_dynamics, prev_cost).mean()  # what the step promised
+        if h["step_rule"] == "laplace":
+            predicted, actual = prev_laplace - prev_predicted, prev_laplace - laplace_costs(anchor, dynamics, cost).mean()
+        else:
+            predicted, actual = self.prev_mc - prev_predicted, self.prev_mc - samples.total_cost().mean()
+        self.step_mult = np.array([new_step_multiplier(predicted, actual, s, h["min_mult"], h["max_mult"],
+                                                       h["min_step_mult"], h["max_step_mult"]) for s in self.step_mult])
+        return {"train/predicted_improvement": float(predicted), "train/actual_improvement": float(actual)}
+
+    def _c_step_lqr_flm(self, samples, sampler, anchor, dynamics, cost):
+        epsilon = self.kl_schedule.sum() * self.step_mult
+        step = kl_constrained_step(anchor, dynamics, cost.Cm, cost.cv, epsilon, self.eta, iteration=self.iteration)
+        self.eta = step.eta
+        return step.controller, {"train/kl": float(np.mean(step.kl)), "train/kl_target": float(np.mean(epsilon)),
+                                 "train/eta": float(np.mean(step.eta)), "train/eta_passes": float(np.mean(step.passes)),
+                                 "train/eta_converged": float(np.mean(step.converged))}
+
+    def _c_step_pilqr(self, samples, sampler, anchor, dynamics, cost):
+        h = self.hyper
+        F, f, _, x0_mean, _ = stack_dynamics(dynamics)
+        residual = samples.cost - replay_model_cost(sampler, F, f, x0_mean, cost, samples.noise)
+        ratio = residual_ratio(residual, samples.cost)
+        if self.iteration > 0 and h["step_rule"] == "res_percent":
+            self.step_mult = res_percent_step_mult(self.step_mult, ratio, h["res_ratio_dec"], h["res_ratio_inc"],
+                                                   self.min_mult_schedule, self.max_mult_schedule, h["cons_per_step"])
+        epsilon = self.kl_schedule * self.step_mult
+        step, kl_total = lqr_step(anchor, dynamics, cost, epsilon, self.eta, h["cons_per_step"], self.iteration)
+        self.eta = step.eta
+        new, temperatures, weights_kl = residual_pi2(step.controller, samples.cost, residual, samples.noise,
+                                                     h["kl_threshold"], h["covariance_damping"], h["min_temperature"])
+        return new, {"train/kl": float(np.mean(kl_total)), "train/kl_target": float(np.mean(epsilon.sum(-1))),
+                     "train/residual_ratio": float(np.mean(ratio[:, 0])),
+                     "train/eta": float(10 ** np.mean(np.log10(step.eta))),
+                     "train/eta_converged": float(np.mean(step.converged)),
+                     "train/temperature": float(np.mean(temperatures)), "train/weights_kl": float(np.mean(weights_kl))}
+
+    def _c_step_pi2(self, samples, sampler, anchor, dynamics, cost):
+        h = self.hyper
+        epsilon = self.kl_schedule.sum() * self.step_mult
+        new, kls, alphas, temperatures = [], [], [], []
+        for m in range(self.task.num_conditions):
+            improved, eta, _ = pi2_update(sampler[m], samples.X[m], samples.U[m], samples.cost[m], h["kl_threshold"],
+                                          h["covariance_damping"], h["min_temperature"])
+            bounded = kl_bounded_towards(improved, anchor[m], samples.X[m], float(epsilon[m]))
+            new.append(bounded.controller)
+            kls.append(bounded.kl)
+            alphas.append(bounded.alpha)
+            temperatures.append(np.mean(eta))
+        return stack_controllers(new), {"train/kl": float(np.mean(kls)), "train/kl_target": float(np.mean(epsilon)),
+                                        "train/policy_pull": float(np.mean(alphas)),
+                                        "train/temperature": float(np.mean(temperatures))}
+
+    def _s_step(self, samples: TrajectorySamples, new: LinearGaussianController) -> dict[str, float]:
+        """Fit the network to the new controllers along the samples; log its KL to them before and after."""
+        X, obs = samples.X, samples.obs
+        target = np.einsum("mtij,mntj->mnti", new.K, X) + new.k[:, None]
+        precision = np.broadcast_to(new.precision[:, None], (*X.shape[:3], *new.precision.shape[-2:]))
+
+        def policy_kl() -> float:
+            mean, var = self.policy.mean_actions(obs), self.policy.variance.numpy()
+            return float(np.mean([policy_controller_kl(mean[m], var, new[m], X[m]).sum(-1).mean()
+                                  for m in range(len(X))]))
+
+        before = policy_kl()
+        fit = self.policy.fit(obs, target, precision, self.rng)
+        return {"train/policy_kl_before": before, "train/policy_kl": policy_kl(),
+                "train/policy_loss": fit["loss_after"]}
+
+    # ------------------------------------------------------------------ persistence
+    def _resume_arrays(self) -> dict[str, np.ndarray]:
+        arrays = super()._resume_arrays()
+        if self.prev_anchor is not None:
+            arrays.update(controller_arrays(self.prev_anchor, "prev_anchor/"))
+            arrays["prev_mc"] = np.array(self.prev_mc)
+        for m, prior in enumerate(self.policy_priors or []):
+            arrays.update({f"policy_prior{m}/{name}": a for name, a in prior.state_arrays().items()})
+        return arrays
+
+    def _load_resume_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        super()._load_resume_arrays(arrays)
+        if "prev_anchor/K" in arrays:
+            self.prev_anchor = controller_from_arrays(arrays, "prev_anchor/")
+            self.prev_mc = float(arrays["prev_mc"])
+        for m, prior in enumerate(self.policy_priors or []):
+            prefix = f"policy_prior{m}/"
+            prior.load_state_arrays({k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)})
+
+
+def anchor_with_policy_noise(anchor: LinearGaussianController, variance: np.ndarray) -> LinearGaussianController:
+    """The network as the TVLG that drew on-policy samples: π̄'s gains with the network's own noise diag(σ²), whose
+    factor diag(σ) is what scaled the recorded standard-normal noise."""
+    cov = np.broadcast_to(np.diag(variance), anchor.cov.shape)
+    return LinearGaussianController.from_covariance(anchor.K, anchor.k, cov)
