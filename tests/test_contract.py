@@ -1,6 +1,7 @@
 """SB3 contract tests, parametrized over every agent (SB3's test_save_load / test_callbacks style).
 
-Add each new agent to AGENT_CASES with a small, fast configuration.
+Add each new agent to AGENT_CASES with a small, fast configuration; a case named ``algo:variant`` runs the agent
+``ALGOS[algo]`` in another configuration (MDGPS with each of its local updates).
 """
 
 import io
@@ -14,23 +15,33 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import configure
 
 import envs  # noqa: F401
-from gps_agents import ALGOS, ILQG, LQRFLM
+from gps_agents import ALGOS, ILQG, LQRFLM, TVLGPolicy
 from gps_agents.evaluation import condition_vec_env
 
+MDGPS_POLICY = {"net_arch": [32, 32], "iterations": 100}
 # name -> (env id, constructor kwargs, env steps of two iterations)
 AGENT_CASES = {
     "ilqg": ("gps/DoubleIntegrator-v0", {"max_iter": 30}, 2 * 4 * 100),
     "lqr_flm": ("gps/DoubleIntegrator-v0", {"num_samples": 2}, 2 * 4 * 2 * 100),
+    "mdgps": ("gps/DoubleIntegrator-v0", {"num_samples": 2, "policy_kwargs": MDGPS_POLICY}, 2 * 4 * 2 * 100),
+    "mdgps:pi2": ("gps/DoubleIntegrator-v0", {"local": "pi2", "num_samples": 3, "policy_kwargs": MDGPS_POLICY},
+                  2 * 4 * 3 * 100),
+    "mdgps:pilqr": ("gps/DoubleIntegrator-v0", {"local": "pilqr", "num_samples": 3, "policy_kwargs": MDGPS_POLICY},
+                    2 * 4 * 3 * 100),
     "pi2": ("gps/DoubleIntegrator-v0", {"num_samples": 3}, 2 * 4 * 3 * 100),
     "pilqr": ("gps/DoubleIntegrator-v0", {"num_samples": 3}, 2 * 4 * 3 * 100),
 }
+
+
+def algo_name(case_name: str) -> str:
+    return case_name.split(":")[0]
 
 
 @pytest.fixture(params=sorted(AGENT_CASES))
 def case(request):
     name = request.param
     env_id, kwargs, steps = AGENT_CASES[name]
-    return ALGOS[name], env_id, kwargs, steps
+    return ALGOS[algo_name(name)], env_id, kwargs, steps
 
 
 def make_agent(case, seed=0, **extra):
@@ -46,7 +57,7 @@ def trained(case, seed=0, **extra):
 
 def test_algos_table_names_every_agent():
     assert ALGOS["ilqg"] is ILQG and ALGOS["lqr_flm"] is LQRFLM
-    assert set(AGENT_CASES) == set(ALGOS)
+    assert {algo_name(name) for name in AGENT_CASES} == set(ALGOS)
 
 
 def test_default_policy_argument(case):
@@ -163,12 +174,16 @@ def test_same_seed_same_result(case):
     runs = [trained(case, seed=3, **extra) for _ in range(2)]
     other = trained(case, seed=4, **extra)
     np.testing.assert_array_equal(runs[0].last_samples.U, runs[1].last_samples.U)
-    np.testing.assert_array_equal(runs[0].policy.K.numpy(), runs[1].policy.K.numpy())
+    for a, b in zip(runs[0].policy.state_dict().values(), runs[1].policy.state_dict().values(), strict=True):
+        np.testing.assert_array_equal(a.numpy(), b.numpy())  # controllers, or a network and its normaliser
     assert not np.array_equal(runs[0].last_samples.U, other.last_samples.U)
 
 
 def test_predict_picks_the_nearest_condition_and_restarts_time(case):
+    if not case[0].acts_on_state:
+        pytest.skip("a network policy acts on the observation alone: it carries no (t, condition) state")
     agent = trained(case)
+    assert isinstance(agent.policy, TVLGPolicy)
     x0 = agent.task.x0
     _, state = agent.predict(x0, deterministic=True)
     np.testing.assert_array_equal(state[:, 1], np.arange(len(x0)))

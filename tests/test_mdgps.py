@@ -1,0 +1,321 @@
+"""MDGPS and its pieces: the global policy's loss and fit, the policy linearisation, the KL-bounded C-steps,
+save/load, and learning on small tasks."""
+
+import io
+import zipfile
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from torch.distributions import MultivariateNormal, kl_divergence
+
+import envs  # noqa: F401
+from gps_agents import MDGPS, GaussianMLPPolicy
+from gps_agents.cost import QuadraticCost
+from gps_agents.dynamics import LinearGaussianDynamics
+from gps_agents.linear_gaussian import LinearGaussianController
+from gps_agents.local.policy_kl import geometric_mixture, kl_bounded_towards, policy_controller_kl, sample_kl
+from gps_agents.lqr import forward_pass, trajectory_kl
+from gps_agents.policy_linearization import PolicyGMMPrior, linearize_policy
+from gps_agents.policy_net import closed_form_variance, precision_weighted_loss
+from gps_agents.sampling import TrajectorySamples
+from gps_agents.save_util import UnsafeOrCorruptFileError
+
+FAST_POLICY = {"net_arch": [32, 32], "iterations": 200}
+
+
+def random_spd(rng, *shape, scale=1.0):
+    A = rng.standard_normal((*shape, shape[-1]))
+    return scale * (A @ np.swapaxes(A, -1, -2) / shape[-1] + 0.3 * np.eye(shape[-1]))
+
+
+def random_controller(rng, T, dX, dU, scale=0.5):
+    return LinearGaussianController.from_covariance(scale * rng.standard_normal((T, dU, dX)), rng.standard_normal((T, dU)),
+                                                    random_spd(rng, T, dU, scale=0.3))
+
+
+# ---------------------------------------------------------------------------------------------- the loss
+def test_precision_weighted_loss_is_the_gaussian_kl_up_to_terms_without_the_mean():
+    rng = np.random.default_rng(0)
+    B, dU = 50, 3
+    target = rng.standard_normal((B, dU))
+    precision = random_spd(rng, B, dU)
+    var = rng.uniform(0.2, 2.0, dU)
+
+    def mean_kl(mean):  # KL(pi ‖ p) per sample, torch's own formula, averaged
+        pi = MultivariateNormal(th.as_tensor(mean), covariance_matrix=th.diag_embed(th.as_tensor(var).expand(B, dU)))
+        p = MultivariateNormal(th.as_tensor(target), precision_matrix=th.as_tensor(precision))
+        return float(kl_divergence(pi, p).mean())
+
+    # the terms of the KL that do not depend on the network's mean: ½ (tr(P Σπ) − dU + log|P⁻¹| − log|Σπ|)
+    const = 0.5 * np.mean(np.einsum("bjj,j->b", precision, var) - dU - np.linalg.slogdet(precision)[1]
+                          - np.log(var).sum())
+    for _ in range(3):
+        mean = rng.standard_normal((B, dU))
+        loss = float(precision_weighted_loss(th.as_tensor(mean), th.as_tensor(target), th.as_tensor(precision)))
+        assert loss + const == pytest.approx(mean_kl(mean), rel=1e-10)
+
+
+def test_closed_form_variance_minimises_the_mean_kl_over_diagonal_covariances():
+    rng = np.random.default_rng(1)
+    B, dU = 40, 3
+    precision = random_spd(rng, B, dU)
+    var = closed_form_variance(precision, np.ones(B))
+    np.testing.assert_allclose(var, 1.0 / precision.diagonal(axis1=1, axis2=2).mean(0))
+
+    def cov_terms(v):  # the KL's terms in Σπ = diag(v)
+        return np.mean(np.einsum("bjj,j->b", precision, v)) - np.log(v).sum()
+
+    for j in range(dU):
+        for factor in (0.9, 1.1):
+            other = var.copy()
+            other[j] *= factor
+            assert cov_terms(other) > cov_terms(var)
+
+
+def test_policy_controller_kl_matches_torch():
+    rng = np.random.default_rng(2)
+    N, T, dX, dU = 4, 3, 5, 2
+    controller = random_controller(rng, T, dX, dU)
+    X, mean = rng.standard_normal((N, T, dX)), rng.standard_normal((N, T, dU))
+    var = rng.uniform(0.1, 1.0, dU)
+    ours = policy_controller_kl(mean, var, controller, X)
+    target = np.einsum("tij,ntj->nti", controller.K, X) + controller.k
+    pi = MultivariateNormal(th.as_tensor(mean), covariance_matrix=th.diag_embed(th.as_tensor(var).expand(N, T, dU)))
+    p = MultivariateNormal(th.as_tensor(target), covariance_matrix=th.as_tensor(controller.cov).expand(N, T, dU, dU))
+    np.testing.assert_allclose(ours, kl_divergence(pi, p).numpy(), rtol=1e-10)
+
+
+# ---------------------------------------------------------------------------------------------- the fit
+def test_fit_teaches_the_network_a_linear_controller_and_keeps_its_function_when_renormalising():
+    th.manual_seed(0)
+    rng = np.random.default_rng(3)
+    dO, dU = 4, 2
+    policy = GaussianMLPPolicy(spaces.Box(-np.inf, np.inf, (dO,)), spaces.Box(-1, 1, (dU,)), net_arch=[32],
+                               iterations=1500)
+    obs = 3.0 + 2.0 * rng.standard_normal((400, dO))
+    before = policy.mean_actions(obs)
+    policy.renormalize(obs)
+    np.testing.assert_allclose(policy.mean_actions(obs), before, atol=1e-12)  # same function, new coordinates
+    W = rng.standard_normal((dU, dO))
+    target = (obs - 3.0) @ W.T / 2.0
+    precision = np.broadcast_to(np.diag([4.0, 1.0]), (400, dU, dU))
+    info = policy.fit(obs, target, precision, rng)
+    assert info["loss_after"] < 0.02 * info["loss_before"]
+    np.testing.assert_allclose(policy.variance.numpy(), [0.25, 1.0])
+
+
+# ---------------------------------------------------------------------------------------------- linearisation
+def linear_policy(rng, dO, dU):
+    policy = GaussianMLPPolicy(spaces.Box(-np.inf, np.inf, (dO,)), spaces.Box(-1, 1, (dU,)), net_arch=[], init_var=0.3)
+    with th.no_grad():
+        policy.net[0].weight.copy_(th.as_tensor(rng.standard_normal((dU, dO))))
+        policy.net[0].bias.copy_(th.as_tensor(rng.standard_normal(dU)))
+        policy.obs_mean.copy_(th.as_tensor(rng.standard_normal(dO)))
+        policy.obs_std.copy_(th.as_tensor(rng.uniform(0.5, 2.0, dO)))
+    W, b = policy.net[0].weight.detach().numpy(), policy.net[0].bias.detach().numpy()
+    m, s = policy.obs_mean.numpy(), policy.obs_std.numpy()
+    return policy, W / s, b - (W / s) @ m  # μ(x) = K x + k
+
+
+@pytest.mark.parametrize("prior", [None, "gmm"])
+def test_linearisation_of_a_linear_network_recovers_its_weights(prior):
+    rng = np.random.default_rng(4)
+    N, T, dX, dU = 40, 6, 4, 2
+    policy, K, k = linear_policy(rng, dX, dU)
+    X = rng.standard_normal((N, T, dX)) * np.linspace(0.5, 2.0, T)[:, None] + rng.standard_normal(dX)
+    mean = policy.mean_actions(X)
+    niw = None
+    if prior == "gmm":
+        gmm = PolicyGMMPrior(max_clusters=4, min_samples_per_cluster=20, max_samples=N, seed=0)
+        gmm.update_policy(X, X, policy.mean_actions)  # the observation is the state here
+        niw = gmm.eval(X, mean)
+    lin = linearize_policy(X, mean, policy.variance.numpy(), niw)
+    tol = 1e-7 if prior is None else 2e-3  # the mixture's components carry scikit-learn's reg_covar 1e-6
+    np.testing.assert_allclose(lin.K, np.broadcast_to(K, lin.K.shape), atol=tol)
+    np.testing.assert_allclose(lin.k, np.broadcast_to(k, lin.k.shape), atol=tol)
+    np.testing.assert_allclose(lin.cov, np.broadcast_to(np.diag(policy.variance.numpy()), lin.cov.shape), atol=tol)
+
+
+def test_policy_prior_window_adds_or_replaces_and_reevaluates_the_network():
+    rng = np.random.default_rng(5)
+    policy, _, _ = linear_policy(rng, 3, 1)
+    calls = []
+
+    def mean(obs):
+        calls.append(obs.shape)
+        return policy.mean_actions(obs)
+
+    for mode, kept in (("add", 5), ("replace", 2)):
+        prior = PolicyGMMPrior(max_samples=5, min_samples_per_cluster=5, seed=0, mode=mode)
+        for _ in range(4):
+            X = rng.standard_normal((2, 10, 3))
+            prior.update_policy(X, X, mean)
+        assert prior.X.shape[0] == prior.obs.shape[0] == kept
+        assert calls[-1] == (kept, 10, 3)  # the network is evaluated on every kept observation, not only the new ones
+
+
+# ---------------------------------------------------------------------------------------------- the C-step
+def linear_problem(rng, M=2, N=6, T=12, dX=3, dU=2):
+    """Known linear dynamics (no process noise), a convex quadratic cost, samples drawn from ``sampler`` through
+    them (so PILQR's residual is exactly zero) and a policy linearisation π̄ that differs from the sampler."""
+    n = dX + dU
+    A = np.eye(dX) + 0.05 * rng.standard_normal((M, T, dX, dX))
+    F = np.concatenate([A, 0.1 * rng.standard_normal((M, T, dX, dU))], axis=-1)
+    f = 0.01 * rng.standard_normal((M, T, dX))
+    dynamics = [LinearGaussianDynamics(F[m], f[m], np.zeros((T, dX, dX)), rng.standard_normal(dX), 1e-6 * np.eye(dX))
+                for m in range(M)]
+    Cm = np.broadcast_to(np.diag(np.r_[np.ones(dX), 0.1 * np.ones(dU)]), (M, T, n, n)).copy()
+    cost = QuadraticCost(np.zeros((M, T)), 0.1 * rng.standard_normal((M, T, n)), Cm)
+    sampler = LinearGaussianController.from_covariance(0.1 * rng.standard_normal((M, T, dU, dX)),
+                                                       0.1 * rng.standard_normal((M, T, dU)),
+                                                       np.broadcast_to(0.5 * np.eye(dU), (M, T, dU, dU)))
+    anchor = LinearGaussianController.from_covariance(sampler.K + 0.05, sampler.k - 0.05, 0.8 * sampler.cov)
+    X, U, noise = np.zeros((M, N, T, dX)), np.zeros((M, N, T, dU)), rng.standard_normal((M, N, T, dU))
+    for m in range(M):
+        x = np.broadcast_to(dynamics[m].x0_mean, (N, dX))
+        for t in range(T):
+            X[m, :, t] = x
+            U[m, :, t] = sampler[m].act(t, x, noise[m, :, t])
+            x = np.concatenate([x, U[m, :, t]], -1) @ F[m, t].T + f[m, t]
+    Y = np.concatenate([X, U], -1)
+    c = np.einsum("mnti,mti->mnt", Y, cost.cv) + 0.5 * np.einsum("mnti,mtij,mntj->mnt", Y, Cm, Y)
+    samples = TrajectorySamples(X, U, X.copy(), c, noise, X[:, :, -1], np.full((M, N), np.nan))
+    return samples, sampler, anchor, dynamics, cost
+
+
+@pytest.mark.parametrize("local", ["lqr_flm", "pilqr", "pi2"])
+def test_c_step_respects_the_kl_bound_to_the_policy_linearisation(local):
+    rng = np.random.default_rng(6)
+    samples, sampler, anchor, dynamics, cost = linear_problem(rng)
+    agent = MDGPS(env=gym.make("gps/DoubleIntegrator-v0", horizon=12, max_episode_steps=12), local=local,
+                  num_samples=6, conditions=[0, 1], kl_step=0.5 if local != "pi2" else 0.05, seed=0,
+                  policy_kwargs=FAST_POLICY)
+    new, values = {"lqr_flm": agent._c_step_lqr_flm, "pilqr": agent._c_step_pilqr,
+                   "pi2": agent._c_step_pi2}[local](samples, sampler, anchor, dynamics, cost)
+    if local == "pi2":  # model-free: the bound holds on the samples' states
+        kl = sample_kl(new, anchor, samples.X).sum(-1)
+        epsilon = agent.kl_schedule.sum()
+        assert np.all(kl <= epsilon * (1 + 1e-6)) and values["train/policy_pull"] > 0  # the bound was active
+        return
+    from gps_agents.local.kl_step import stack_dynamics
+    F, f, D, x0m, x0c = stack_dynamics(dynamics)
+    kl = trajectory_kl(new, anchor, forward_pass(new, F, f, D, x0m, x0c))  # (M, T), under the model
+    if local == "lqr_flm":
+        np.testing.assert_allclose(kl.sum(-1), agent.kl_schedule.sum(), rtol=0.1)  # |KL − ε| < 0.1 ε, as the search
+    else:  # one bound per step; the residual of a linear-quadratic problem is zero, so PI2 changes nothing
+        assert np.all(kl <= 1.1 * agent.kl_schedule + 1e-9)
+        assert values["train/residual_ratio"] < 1e-8
+    assert not np.allclose(trajectory_kl(new, sampler, forward_pass(new, F, f, D, x0m, x0c)), kl)  # π̄ is the anchor
+
+
+def test_geometric_mixture_interpolates_and_the_bounded_step_is_the_closest_in_the_ball():
+    rng = np.random.default_rng(7)
+    T, dX, dU = 5, 3, 2
+    p, ref = random_controller(rng, T, dX, dU), random_controller(rng, T, dX, dU)
+    X = rng.standard_normal((30, T, dX))
+    for alpha, same in ((0.0, p), (1.0, ref)):
+        mix = geometric_mixture(p, ref, alpha)
+        np.testing.assert_allclose(mix.K, same.K, atol=1e-12)
+        np.testing.assert_allclose(mix.cov, same.cov, atol=1e-12)
+    full = sample_kl(p, ref, X).sum()
+    step = kl_bounded_towards(p, ref, X, 0.3 * full)
+    assert step.kl == pytest.approx(0.3 * full, rel=1e-6) and 0 < step.alpha < 1
+    # any other point of the ball on the way to ref (a mixture in moment parameters) is farther from p
+    for beta in (0.2, 0.5, 0.8):
+        other = LinearGaussianController.from_covariance((1 - beta) * p.K + beta * ref.K, (1 - beta) * p.k + beta * ref.k,
+                                                         (1 - beta) * p.cov + beta * ref.cov)
+        if sample_kl(other, ref, X).sum() <= 0.3 * full:
+            assert sample_kl(other, p, X).sum() >= sample_kl(step.controller, p, X).sum()
+    assert kl_bounded_towards(p, ref, X, 2 * full).alpha == 0.0  # an inactive bound leaves p alone
+
+
+# ---------------------------------------------------------------------------------------------- the agent
+def test_network_policy_reads_the_blind_observation_and_predicts_without_state():
+    env = gym.make("gps/Reacher-v0", observation="blind")
+    agent = MDGPS(env=env, num_samples=2, conditions=[0, 1], seed=0, policy_kwargs=FAST_POLICY)
+    assert agent.policy.observation_space.shape == (10,) and agent.task.state_dim == 16
+    agent.learn(2 * 2 * 50)
+    obs, _ = env.reset(options={"condition": "test:3"})
+    action, state = agent.predict(obs, deterministic=True)
+    assert action.shape == (2,) and state is None
+    np.testing.assert_array_equal(action, agent.predict(obs, deterministic=True)[0])
+
+
+def test_bad_arguments_are_refused_clearly():
+    env = gym.make("gps/DoubleIntegrator-v0")
+    with pytest.raises(ValueError, match="local"):
+        MDGPS(env=env, local="ilqg")
+    with pytest.raises(ValueError, match="step_rule"):
+        MDGPS(env=env, local="pi2", step_rule="laplace")
+    with pytest.raises(ValueError, match="schedules"):
+        MDGPS(env=env, min_step_mult=[0.1, 0.2])
+
+
+def test_save_load_round_trip_gives_identical_predictions(tmp_path):
+    agent = MDGPS(env=gym.make("gps/DoubleIntegrator-v0"), num_samples=2, seed=1, policy_kwargs=FAST_POLICY)
+    agent.learn(2 * 4 * 2 * 100)
+    agent.save(tmp_path / "mdgps")
+    loaded = MDGPS.load(tmp_path / "mdgps")
+    obs = np.random.default_rng(0).standard_normal((7, 4))
+    np.testing.assert_array_equal(agent.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
+    for seed in (0, 1):  # the stochastic policy too: the same noise gives the same actions
+        th.manual_seed(seed)
+        a = agent.predict(obs)[0]
+        th.manual_seed(seed)
+        np.testing.assert_array_equal(a, loaded.predict(obs)[0])
+    assert loaded.policy.net[0].weight.shape == (32, 4) and loaded.hyper == agent.hyper
+    np.testing.assert_array_equal(loaded.controllers.K, agent.controllers.K)
+
+
+def test_pickled_content_in_a_saved_mdgps_is_refused(tmp_path):
+    agent = MDGPS(env=gym.make("gps/DoubleIntegrator-v0"), num_samples=2, seed=1, policy_kwargs=FAST_POLICY)
+    agent.save(tmp_path / "good.zip")
+    payload = np.empty(1, dtype=object)
+    payload[0] = {"not": "an array"}
+    buffer, npz = io.BytesIO(), io.BytesIO()
+    np.save(buffer, payload, allow_pickle=True)
+    with zipfile.ZipFile(tmp_path / "good.zip") as src, zipfile.ZipFile(npz, "w") as arrays:
+        with zipfile.ZipFile(io.BytesIO(src.read("arrays.npz"))) as good:
+            for name in good.namelist():
+                arrays.writestr(name, buffer.getvalue() if name == "policy/net.0.weight.npy" else good.read(name))
+        meta = src.read("meta.json")
+    with zipfile.ZipFile(tmp_path / "crafted.zip", "w") as dst:
+        dst.writestr("meta.json", meta)
+        dst.writestr("arrays.npz", npz.getvalue())
+    with pytest.raises(UnsafeOrCorruptFileError, match="pickled"):
+        MDGPS.load(tmp_path / "crafted.zip")
+
+
+@pytest.mark.parametrize("local", ["lqr_flm", "pilqr"])
+def test_checkpoint_resumes_exactly(local, tmp_path):
+    kwargs = {"local": local, "num_samples": 3, "seed": 5, "prior_max_samples": 6, "policy_kwargs": FAST_POLICY,
+              "conditions": [0, 1]}
+    steps = 2 * 3 * 100
+    reference = MDGPS(env=gym.make("gps/DoubleIntegrator-v0"), **kwargs)
+    reference.learn(4 * steps)
+    first = MDGPS(env=gym.make("gps/DoubleIntegrator-v0"), **kwargs)
+    first.learn(2 * steps)
+    first.save_checkpoint(tmp_path / "run.zip")
+    resumed = MDGPS.resume(tmp_path / "run.zip", env=gym.make("gps/DoubleIntegrator-v0"))
+    resumed.learn(2 * steps, reset_num_timesteps=False)
+    np.testing.assert_array_equal(resumed.controllers.K, reference.controllers.K)
+    np.testing.assert_array_equal(resumed.step_mult, reference.step_mult)
+    for (name, a), b in zip(reference.policy.state_dict().items(), resumed.policy.state_dict().values(), strict=True):
+        np.testing.assert_array_equal(a.numpy(), b.numpy(), err_msg=name)
+
+
+def test_policy_kl_to_the_local_controllers_falls_over_iterations():
+    """MDGPS on four Reacher targets: the S-step's KL(π ‖ p) ends far below where it starts (the step rule shrinks ε
+    where the network does not realise the improvement its controllers promised), and the cost falls."""
+    agent = MDGPS(env=gym.make("gps/Reacher-v0"), num_samples=5, conditions=[0, 1, 2, 3], seed=0,
+                  policy_kwargs={"iterations": 500})
+    kl, cost = [], []
+    for _ in range(8):
+        agent.learn(4 * 5 * 50, reset_num_timesteps=False)
+        kl.append(agent.last_update_info["train/policy_kl"])
+        cost.append(agent.last_samples.total_cost().mean())
+    assert np.mean(kl[-3:]) < 0.3 * np.mean(kl[:3])
+    assert cost[-1] < cost[0] - 10.0
