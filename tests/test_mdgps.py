@@ -16,7 +16,14 @@ from gps_agents import MDGPS, GaussianMLPPolicy
 from gps_agents.cost import QuadraticCost
 from gps_agents.dynamics import LinearGaussianDynamics
 from gps_agents.linear_gaussian import LinearGaussianController
-from gps_agents.local.policy_kl import geometric_mixture, kl_bounded_towards, policy_controller_kl, sample_kl
+from gps_agents.local.kl_step import KLStepResult, PDSearchError, stack_dynamics
+from gps_agents.local.policy_kl import (
+    anchored_step,
+    geometric_mixture,
+    kl_bounded_towards,
+    policy_controller_kl,
+    sample_kl,
+)
 from gps_agents.lqr import forward_pass, trajectory_kl
 from gps_agents.policy_linearization import PolicyGMMPrior, linearize_policy
 from gps_agents.policy_net import closed_form_variance, precision_weighted_loss
@@ -186,13 +193,14 @@ def linear_problem(rng, M=2, N=6, T=12, dX=3, dU=2):
     return samples, sampler, anchor, dynamics, cost
 
 
-@pytest.mark.parametrize("local", ["lqr_flm", "pilqr", "pi2"])
+@pytest.mark.parametrize("local", ["lqr_flm", "pilqr", "pilqr:per_step", "pi2"])
 def test_c_step_respects_the_kl_bound_to_the_policy_linearisation(local):
     rng = np.random.default_rng(6)
     samples, sampler, anchor, dynamics, cost = linear_problem(rng)
+    local, per_step = local.split(":")[0], local.endswith("per_step")
     agent = MDGPS(env=gym.make("gps/DoubleIntegrator-v0", horizon=12, max_episode_steps=12), local=local,
                   num_samples=6, conditions=[0, 1], kl_step=0.5 if local != "pi2" else 0.05, seed=0,
-                  policy_kwargs=FAST_POLICY)
+                  cons_per_step=per_step, policy_kwargs=FAST_POLICY)
     new, values = {"lqr_flm": agent._c_step_lqr_flm, "pilqr": agent._c_step_pilqr,
                    "pi2": agent._c_step_pi2}[local](samples, sampler, anchor, dynamics, cost)
     if local == "pi2":  # model-free: the bound holds on the samples' states
@@ -200,14 +208,15 @@ def test_c_step_respects_the_kl_bound_to_the_policy_linearisation(local):
         epsilon = agent.kl_schedule.sum()
         assert np.all(kl <= epsilon * (1 + 1e-6)) and values["train/policy_pull"] > 0  # the bound was active
         return
-    from gps_agents.local.kl_step import stack_dynamics
     F, f, D, x0m, x0c = stack_dynamics(dynamics)
     kl = trajectory_kl(new, anchor, forward_pass(new, F, f, D, x0m, x0c))  # (M, T), under the model
-    if local == "lqr_flm":
-        np.testing.assert_allclose(kl.sum(-1), agent.kl_schedule.sum(), rtol=0.1)  # |KL − ε| < 0.1 ε, as the search
-    else:  # one bound per step; the residual of a linear-quadratic problem is zero, so PI2 changes nothing
+    if per_step:  # one bound per step
         assert np.all(kl <= 1.1 * agent.kl_schedule + 1e-9)
+    else:  # |KL − ε| < 0.1 ε, as the dual search accepts
+        np.testing.assert_allclose(kl.sum(-1), agent.kl_schedule.sum(), rtol=0.1)
+    if local == "pilqr":  # the residual of a linear-quadratic problem is zero, so PILQR's PI2 half changes nothing
         assert values["train/residual_ratio"] < 1e-8
+    assert values["train/anchor_fallbacks"] == 0
     assert not np.allclose(trajectory_kl(new, sampler, forward_pass(new, F, f, D, x0m, x0c)), kl)  # π̄ is the anchor
 
 
@@ -230,6 +239,27 @@ def test_geometric_mixture_interpolates_and_the_bounded_step_is_the_closest_in_t
         if sample_kl(other, ref, X).sum() <= 0.3 * full:
             assert sample_kl(other, p, X).sum() >= sample_kl(step.controller, p, X).sum()
     assert kl_bounded_towards(p, ref, X, 2 * full).alpha == 0.0  # an inactive bound leaves p alone
+
+
+def test_anchored_step_falls_back_per_condition_where_the_policy_admits_no_pd_solution():
+    rng = np.random.default_rng(8)
+    anchor = LinearGaussianController(*(np.stack([a, a + 1.0]) for a in (
+        random_controller(rng, 4, 3, 2).K, np.zeros((4, 2)), np.broadcast_to(np.eye(2), (4, 2, 2)),
+        np.broadcast_to(np.eye(2), (4, 2, 2)), np.broadcast_to(np.eye(2), (4, 2, 2)))))
+    fallback = anchor.copy()
+    fallback.K = fallback.K + 100.0  # marks which anchor a condition's result came from
+
+    def step(a, idx):  # condition 1 has no PD solution around the policy's anchor
+        if 1 in idx and np.all(a.K[list(idx).index(1)] < 50):
+            raise PDSearchError("no PD solution")
+        return KLStepResult(a.copy(), np.full(len(idx), 2.0), np.ones(len(idx)), np.ones(len(idx), dtype=int),
+                            np.ones(len(idx), dtype=bool))
+
+    result, fell_back = anchored_step(step, anchor, fallback)
+    np.testing.assert_array_equal(fell_back, [False, True])
+    np.testing.assert_array_equal(result.controller.K[0], anchor.K[0])
+    np.testing.assert_array_equal(result.controller.K[1], fallback.K[1])
+    assert result.eta.shape == (2,)
 
 
 # ---------------------------------------------------------------------------------------------- the agent

@@ -50,7 +50,7 @@ from gps_agents.linear_gaussian import (
 from gps_agents.local.kl_step import kl_constrained_step, stack_dynamics
 from gps_agents.local.pi2 import pi2_update
 from gps_agents.local.pilqr import lqr_step, res_percent_step_mult, residual_pi2
-from gps_agents.local.policy_kl import kl_bounded_towards, policy_controller_kl
+from gps_agents.local.policy_kl import anchored_step, kl_bounded_towards, policy_controller_kl
 from gps_agents.local.residual import replay_model_cost, residual_ratio
 from gps_agents.lqr import expected_cost, forward_pass
 from gps_agents.policy_linearization import PolicyGMMPrior, linearize_policy
@@ -99,9 +99,16 @@ class MDGPS(LQRFLM):
     :param policy_prior_max_samples: trajectories in its window.
     :param policy_prior_strength: its pseudo-observations.
     :param policy_sample_mode: ``"add"`` (sliding window) or ``"replace"`` (current samples only).
+    :param linearization_regularization: ridge on the state block of the linearisation's regression, in squared
+        state units. The original's 1e-8 let the few samples' near-null directions (end-effector points are
+        functions of the joints) carry large spurious gains; under the fitted model they made the local steps
+        unstable (PILQR-MDGPS on Reacher: the residual replay diverged, residual share 1e26; with 1e-4 at most 7).
     :param res_ratio_dec: ``res_percent``: halve step_mult_t where the residual's share exceeds this.
     :param res_ratio_inc: ``res_percent``: double it where the share is below this.
-    :param cons_per_step: ``pilqr``: one KL bound per time step.
+    :param cons_per_step: ``pilqr``: one KL bound per time step (the original's choice) instead of one bound
+        Σ_t ε_t for the trajectory. Off by default: around the linearised policy the per-step search often did not
+        converge and fell back on the anchor's own gains (Insertion2D: cost rose from -5 to +39 within two
+        iterations, where the global bound went from -9 to -71 in four).
     :param kl_threshold: PI2's KL(weights ‖ uniform) per step (``pi2``, ``pilqr``).
     :param covariance_damping: PI2's covariance damping d.
     :param min_temperature: lower bound of PI2's temperatures.
@@ -152,9 +159,10 @@ class MDGPS(LQRFLM):
         policy_prior_max_samples: int = 20,
         policy_prior_strength: float = 1.0,
         policy_sample_mode: str = "add",
+        linearization_regularization: float = 1e-4,
         res_ratio_dec: float = 0.2,
         res_ratio_inc: float = 0.05,
-        cons_per_step: bool = True,
+        cons_per_step: bool = False,
         kl_threshold: float = 1.0,
         covariance_damping: float = 2.0,
         min_temperature: float = 1e-3,
@@ -205,6 +213,7 @@ class MDGPS(LQRFLM):
             "max_mult": float(max_mult), "step_rule": d["step_rule"], "sample_on_policy": bool(sample_on_policy),
             "policy_prior": policy_prior, "policy_prior_max_samples": int(policy_prior_max_samples),
             "policy_prior_strength": float(policy_prior_strength), "policy_sample_mode": policy_sample_mode,
+            "linearization_regularization": float(linearization_regularization),
             "res_ratio_dec": float(res_ratio_dec), "res_ratio_inc": float(res_ratio_inc),
             "cons_per_step": bool(cons_per_step), "kl_threshold": float(kl_threshold),
             "covariance_damping": float(covariance_damping), "min_temperature": float(min_temperature),
@@ -302,7 +311,7 @@ class MDGPS(LQRFLM):
             if self.policy_priors is not None:
                 self.policy_priors[m].update_policy(samples.X[m], samples.obs[m], self.policy.mean_actions)
                 prior = self.policy_priors[m].eval(samples.X[m], mean[m])
-            out.append(linearize_policy(samples.X[m], mean[m], var, prior))
+            out.append(linearize_policy(samples.X[m], mean[m], var, prior, self.hyper["linearization_regularization"]))
         return stack_controllers(out)
 
     def _adjust_step(self, samples, anchor, dynamics, cost) -> dict[str, float]:
@@ -321,11 +330,17 @@ class MDGPS(LQRFLM):
 
     def _c_step_lqr_flm(self, samples, sampler, anchor, dynamics, cost):
         epsilon = self.kl_schedule.sum() * self.step_mult
-        step = kl_constrained_step(anchor, dynamics, cost.Cm, cost.cv, epsilon, self.eta, iteration=self.iteration)
+
+        def step_fn(a, idx):
+            return kl_constrained_step(a, [dynamics[i] for i in idx], cost.Cm[idx], cost.cv[idx], epsilon[idx],
+                                       self.eta[idx], iteration=self.iteration)
+
+        step, fell_back = anchored_step(step_fn, anchor, sampler)
         self.eta = step.eta
         return step.controller, {"train/kl": float(np.mean(step.kl)), "train/kl_target": float(np.mean(epsilon)),
                                  "train/eta": float(np.mean(step.eta)), "train/eta_passes": float(np.mean(step.passes)),
-                                 "train/eta_converged": float(np.mean(step.converged))}
+                                 "train/eta_converged": float(np.mean(step.converged)),
+                                 "train/anchor_fallbacks": float(fell_back.sum())}
 
     def _c_step_pilqr(self, samples, sampler, anchor, dynamics, cost):
         h = self.hyper
@@ -336,7 +351,13 @@ class MDGPS(LQRFLM):
             self.step_mult = res_percent_step_mult(self.step_mult, ratio, h["res_ratio_dec"], h["res_ratio_inc"],
                                                    self.min_mult_schedule, self.max_mult_schedule, h["cons_per_step"])
         epsilon = self.kl_schedule * self.step_mult
-        step, kl_total = lqr_step(anchor, dynamics, cost, epsilon, self.eta, h["cons_per_step"], self.iteration)
+
+        def step_fn(a, idx):
+            return lqr_step(a, [dynamics[i] for i in idx], QuadraticCost(*(part[idx] for part in cost)), epsilon[idx],
+                            self.eta[idx], h["cons_per_step"], self.iteration)[0]
+
+        step, fell_back = anchored_step(step_fn, anchor, sampler)
+        kl_total = step.kl.sum(-1) if h["cons_per_step"] else step.kl
         self.eta = step.eta
         new, temperatures, weights_kl = residual_pi2(step.controller, samples.cost, residual, samples.noise,
                                                      h["kl_threshold"], h["covariance_damping"], h["min_temperature"])
@@ -344,6 +365,7 @@ class MDGPS(LQRFLM):
                      "train/residual_ratio": float(np.mean(ratio[:, 0])),
                      "train/eta": float(10 ** np.mean(np.log10(step.eta))),
                      "train/eta_converged": float(np.mean(step.converged)),
+                     "train/anchor_fallbacks": float(fell_back.sum()),
                      "train/temperature": float(np.mean(temperatures)), "train/weights_kl": float(np.mean(weights_kl))}
 
     def _c_step_pi2(self, samples, sampler, anchor, dynamics, cost):

@@ -13,17 +13,23 @@ controller p (e.g. PI2's) and the reference π̄, it solves
 whose solution is the geometric mixture q_α ∝ p^{1−α} π̄^α, again linear-Gaussian (:func:`geometric_mixture`); the
 KL to π̄ falls monotonically from KL(p ‖ π̄) at α = 0 to 0 at α = 1, so α is found by bisection.
 
+:func:`anchored_step` runs a model-based KL step around π̄ and, for a condition where π̄ admits no positive-definite
+solution, around a fallback anchor instead.
+
 :func:`policy_controller_kl` is the S-step's objective, Σ_t KL(π_θ(u|o) ‖ p(u|x)) per sample, for the network's
 diagonal Gaussian.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import dataclasses
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from gps_agents.linear_gaussian import LinearGaussianController, spd_inverse
+from gps_agents.linear_gaussian import LinearGaussianController, spd_inverse, stack_controllers
+from gps_agents.local.kl_step import PDSearchError
 from gps_agents.lqr import StateActionMarginals, trajectory_kl
 
 
@@ -102,3 +108,41 @@ def policy_controller_kl(policy_mean: np.ndarray, policy_var: np.ndarray, contro
     trace = np.einsum("tjj,j->t", P, policy_var)
     logdet_c = 2.0 * np.log(np.diagonal(controller.chol, axis1=-2, axis2=-1)).sum(-1)
     return 0.5 * (maha + trace - controller.dU + logdet_c - np.log(policy_var).sum())
+
+
+def anchored_step(step: Callable[[LinearGaussianController, np.ndarray], Any], anchor: LinearGaussianController,
+                  fallback: LinearGaussianController) -> tuple[Any, np.ndarray]:
+    """A KL-constrained step of M conditions around ``anchor``, falling back to ``fallback`` per condition.
+
+    The linearised policy can be a poor anchor under a fitted model: its gains come from a regression on a few
+    samples and it was never optimised for that model, so where the cost is indefinite (the GPS log terms) its
+    closed loop can make every η fail the positive-definiteness test (the original's "Failed to find PD solution
+    even for very large eta", cbfinn/gps #2, #51). Such a condition takes its step around ``fallback`` (the
+    controllers that drew the samples, the anchor of LQR-FLM and PILQR) instead, so training goes on; the
+    S-step still pulls the next local step back to the policy.
+
+    :param step: ``step(anchor_subset, conditions) -> result`` for the given condition indices; its result is a
+        dataclass (:class:`~gps_agents.local.kl_step.KLStepResult` or
+        :class:`~gps_agents.local.per_step_kl.PerStepKLResult`) with leading axis the conditions.
+    :param anchor: π̄ ``(M, T, ...)``.
+    :param fallback: the other anchor ``(M, T, ...)``.
+    :returns: the result for all M conditions and which of them fell back ``(M,)``.
+    :raises PDSearchError: if a condition has no PD solution around either anchor.
+    """
+    M = anchor.K.shape[0]
+    try:
+        return step(anchor, np.arange(M)), np.zeros(M, dtype=bool)
+    except PDSearchError:
+        pass
+    parts, fell_back = [], np.zeros(M, dtype=bool)
+    for m in range(M):
+        idx = np.array([m])
+        try:
+            parts.append(step(anchor[idx], idx))
+        except PDSearchError:
+            parts.append(step(fallback[idx], idx))
+            fell_back[m] = True
+    merged = {f.name: (stack_controllers([p.controller[0] for p in parts]) if f.name == "controller"
+                       else np.concatenate([getattr(p, f.name) for p in parts]))
+              for f in dataclasses.fields(parts[0])}
+    return type(parts[0])(**merged), fell_back
