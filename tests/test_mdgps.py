@@ -2,12 +2,14 @@
 save/load, and learning on small tasks."""
 
 import io
+import pathlib
 import zipfile
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+import yaml
 from gymnasium import spaces
 from torch.distributions import MultivariateNormal, kl_divergence
 
@@ -349,3 +351,18 @@ def test_policy_kl_to_the_local_controllers_falls_over_iterations():
         cost.append(agent.last_samples.total_cost().mean())
     assert np.mean(kl[-3:]) < 0.3 * np.mean(kl[:3])
     assert cost[-1] < cost[0] - 10.0
+
+
+def test_every_hyperparameter_entry_builds_the_agent_with_each_local_update():
+    path = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "hyperparams" / "mdgps.yml"
+    entries = yaml.safe_load(path.read_text())
+    for env_id, entry in entries.items():
+        if env_id == "default":
+            continue
+        kwargs = {k: v for k, v in entry.items() if k not in ("n_timesteps", "env_kwargs")}
+        for local in ("lqr_flm", "pilqr", "pi2"):
+            override = {"local": local}
+            if local != "lqr_flm" and kwargs.get("step_rule") not in (None, "const"):
+                override["step_rule"] = "const"
+            agent = MDGPS(env=gym.make(env_id, **entry.get("env_kwargs", {})), **{**kwargs, **override})
+            assert agent.policy.observation_space == agent.observation_space

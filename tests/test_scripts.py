@@ -217,3 +217,16 @@ def test_curves_on_different_grids_are_interpolated(scripts):
     np.testing.assert_allclose(grid, [5.0, 10.0, 15.0, 20.0])  # the overlap, both runs' points
     np.testing.assert_allclose(mean, [0.75, 1.0, 1.25, 1.5])
     np.testing.assert_allclose(std, [0.25, 0.0, 0.25, 0.5])
+
+
+def test_mdgps_trains_and_evaluates_its_network_on_train_and_held_out_conditions(tmp_path):
+    folder = tmp_path / "logs"
+    run_script("train", "--algo", "mdgps", "--env", ENV, "--seed", "0", "-n", "800", "-f", str(folder), "-v", "0",
+               "-params", "num_samples:2", "policy_kwargs:{net_arch: [16], iterations: 50}", cwd=tmp_path)
+    out = tmp_path / "eval.json"
+    run_script("evaluate", "--algo", "mdgps", "--env", ENV, "-f", str(folder), "--conditions", "all", "--json",
+               str(out), cwd=tmp_path)
+    result = json.loads(out.read_text())
+    labels = [r["condition"] for r in result["per_condition"]]
+    assert labels == list(range(N_COND)) + [f"test:{j}" for j in range(N_TEST)]
+    assert all(math.isfinite(r["cost_mean"]) for r in result["per_condition"])
