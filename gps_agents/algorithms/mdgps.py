@@ -49,9 +49,8 @@ from gps_agents.linear_gaussian import (
 )
 from gps_agents.local.kl_step import kl_constrained_step, stack_dynamics
 from gps_agents.local.pi2 import pi2_update
-from gps_agents.local.pilqr import lqr_step, res_percent_step_mult, residual_pi2
+from gps_agents.local.pilqr import lqr_step, model_residual, res_percent_step_mult, residual_pi2
 from gps_agents.local.policy_kl import anchored_step, kl_bounded_towards, policy_controller_kl
-from gps_agents.local.residual import replay_model_cost, residual_ratio
 from gps_agents.lqr import expected_cost, forward_pass
 from gps_agents.policy_linearization import PolicyGMMPrior, linearize_policy
 from gps_agents.policy_net import GaussianMLPPolicy
@@ -344,9 +343,7 @@ class MDGPS(LQRFLM):
 
     def _c_step_pilqr(self, samples, sampler, anchor, dynamics, cost):
         h = self.hyper
-        F, f, _, x0_mean, _ = stack_dynamics(dynamics)
-        residual = samples.cost - replay_model_cost(sampler, F, f, x0_mean, cost, samples.noise)
-        ratio = residual_ratio(residual, samples.cost)
+        residual, ratio = model_residual(sampler, dynamics, cost, samples.cost, samples.noise)
         if self.iteration > 0 and h["step_rule"] == "res_percent":
             self.step_mult = res_percent_step_mult(self.step_mult, ratio, h["res_ratio_dec"], h["res_ratio_inc"],
                                                    self.min_mult_schedule, self.max_mult_schedule, h["cons_per_step"])

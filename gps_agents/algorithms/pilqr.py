@@ -34,9 +34,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from gps_agents.algorithms.local_base import LocalControllerAlgorithm
 from gps_agents.algorithms.lqr_flm import LQRFLM, dynamics_hyperparameters
-from gps_agents.local.kl_step import stack_dynamics
-from gps_agents.local.pilqr import lqr_step, res_percent_step_mult, residual_pi2
-from gps_agents.local.residual import replay_model_cost, residual_ratio
+from gps_agents.local.pilqr import lqr_step, model_residual, res_percent_step_mult, residual_pi2
 from gps_agents.sampling import TrajectorySamples
 
 STEP_RULES = ("res_percent", "const")
@@ -196,9 +194,7 @@ class PILQR(LQRFLM):
         expanded = time.perf_counter()
         dynamics = [self._fit(m, samples) for m in range(task.num_conditions)]
         fitted = time.perf_counter()
-        F, f, _, x0_mean, _ = stack_dynamics(dynamics)
-        residual = samples.cost - replay_model_cost(self.controllers, F, f, x0_mean, cost, samples.noise)
-        ratio = residual_ratio(residual, samples.cost)  # (M, T)
+        residual, ratio = model_residual(self.controllers, dynamics, cost, samples.cost, samples.noise)
         if self.iteration > 0 and h["step_rule"] == "res_percent":
             self._adjust_step_by_residual(ratio)
         epsilon = self.kl_schedule * self.step_mult

@@ -11,9 +11,26 @@ import numpy as np
 from gps_agents.cost import QuadraticCost
 from gps_agents.dynamics import LinearGaussianDynamics
 from gps_agents.linear_gaussian import LinearGaussianController, stack_controllers
-from gps_agents.local.kl_step import KLStepResult, kl_constrained_step
+from gps_agents.local.kl_step import KLStepResult, kl_constrained_step, stack_dynamics
 from gps_agents.local.per_step_kl import PerStepKLResult, per_step_kl_step
 from gps_agents.local.pi2 import cost_to_go, kl_to_uniform, noise_weighted_controller, pi2_temperature, pi2_weights
+from gps_agents.local.residual import replay_model_cost, residual_ratio
+
+
+def model_residual(sampler: LinearGaussianController, dynamics: list[LinearGaussianDynamics], cost: QuadraticCost,
+                   sample_cost: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The residual cost c − ĉ of every sample and its share of the cost-to-go (:mod:`gps_agents.local.residual`).
+
+    :param sampler: the controllers that drew the samples ``(M, T, ...)``.
+    :param dynamics: fitted dynamics per condition.
+    :param cost: the quadratic cost model ``(M, T, ...)``.
+    :param sample_cost: sampled per-step costs ``(M, N, T)``.
+    :param noise: the recorded standard-normal noise ``(M, N, T, dU)``.
+    :returns: the residual ``(M, N, T)`` and its share r_t ``(M, T)``.
+    """
+    F, f, _, x0_mean, _ = stack_dynamics(dynamics)
+    residual = sample_cost - replay_model_cost(sampler, F, f, x0_mean, cost, noise)
+    return residual, residual_ratio(residual, sample_cost)
 
 
 def lqr_step(anchor: LinearGaussianController, dynamics: list[LinearGaussianDynamics], cost: QuadraticCost,
