@@ -23,9 +23,10 @@ default: &mdgps-defaults
     batch_size: 64
 
 # 2-link reacher, 8 training targets, 300 held-out ones (the PILQR paper's generalisation test); the target is in
-# the observation. Smoke run (5 samples, seed 0, 15 iterations, lqr_flm, 8 targets): network cost -12.9 with the
-# const rule against -5.8 with laplace, whose Laplace estimates of the linearised policy collapsed the step to its
-# minimum; 0.02 m success still rare at that point (1/8 train, 4/50 held-out): the Must-show needs longer runs.
+# the observation. Smoke run (5 samples, seed 0, 15 iterations, lqr_flm, 8 targets): the network's cost -15.6 with
+# the const rule (4/8 training and 9/50 held-out targets within 0.02 m) against -5.8 with laplace, whose Laplace
+# estimates of the linearised policy collapsed the step to its minimum (measured with the linearisation ridge 1e-8;
+# not re-measured since). PILQR-MDGPS (10 samples, 12 iterations): -14.7, 3/8 and 6/50. The Must-show needs longer runs.
 gps/Reacher-v0:
   <<: *mdgps-defaults
   n_timesteps: 100000           # 50 iterations of 5 x 8 x 50 (lqr_flm); with local:pilqr (20 samples) 12 iterations
@@ -33,8 +34,10 @@ gps/Reacher-v0:
 
 # Planar peg insertion with a blind policy (joint angles and velocities only: the hole position is not observed),
 # trained on the 4 base offsets, tested on the 9 held-out ones (`--conditions test`). Smoke run with the state
-# observation (--env-kwargs observation:state), lqr_flm, 5 samples, 12 iterations: the network inserts on 4/4
-# training and 9/9 held-out positions; blind, the same run: 2/4 and 7/9.
+# observation (--env-kwargs observation:state), lqr_flm, 5 samples, seed 0, 12 iterations: the network inserts on
+# 4/4 training and 9/9 held-out positions; blind, the same run: 1/4 and 5/9 (laplace had shrunk the step to its
+# minimum by then; the const rule was erratic there: 1/4, 5/9 with a policy KL of 779 nats at the end).
+# PILQR-MDGPS with the state observation (10 samples, 9 iterations): 4/4 and 9/9.
 gps/Insertion2D-v0:
   <<: *mdgps-defaults
   n_timesteps: 40000            # 20 iterations
