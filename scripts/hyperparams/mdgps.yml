@@ -37,7 +37,7 @@ gps/Reacher-v0:
 # observation (--env-kwargs observation:state), lqr_flm, 5 samples, seed 0, 12 iterations: the network inserts on
 # 4/4 training and 9/9 held-out positions; blind, the same run: 1/4 and 5/9 (laplace had shrunk the step to its
 # minimum by then; the const rule was erratic there: 1/4, 5/9 with a policy KL of 779 nats at the end).
-# PILQR-MDGPS with the state observation (10 samples, 9 iterations): 4/4 and 9/9.
+# PILQR-MDGPS with the state observation (10 samples, 9 iterations): 3/4 and 7/9.
 gps/Insertion2D-v0:
   <<: *mdgps-defaults
   n_timesteps: 40000            # 20 iterations
