@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401  (registers the ids)
-from envs.reacher.reacher import TRAIN_TARGETS, random_targets
+from envs.reacher.reacher import TRAIN_TARGETS, random_targets, ring_targets
 
 ID = "gps/Reacher-v0"
 
@@ -98,6 +98,21 @@ def test_training_and_test_targets(env):
     assert (custom.num_conditions, custom.num_test_conditions) == (2, 1)
     with pytest.raises(ValueError, match="train_targets"):
         gym.make(ID, train_targets=[[0.1, 0.0, 0.0]])
+
+
+def test_ring_training_targets():
+    rings = gym.make(ID, train_rings=4).unwrapped
+    assert rings.num_conditions == 32 and rings.num_test_conditions == 300
+    np.testing.assert_allclose(rings.train_targets, ring_targets(4))
+    r = np.linalg.norm(rings.train_targets, axis=1)
+    np.testing.assert_allclose(np.unique(r.round(12)), [0.06, 0.10, 0.14, 0.18])
+    angles = np.degrees(np.arctan2(rings.train_targets[:, 1], rings.train_targets[:, 0])) % 360
+    assert len(np.unique(angles.round(6))) == 32 and np.isclose(angles[8 + 1] - angles[1], 45 / 4)  # staggered
+    assert np.linalg.norm(rings.train_targets - [0.21, 0.0], axis=1).min() > 0.02
+    given = gym.make(ID, train_rings=4, train_targets=[[0.1, 0.0]]).unwrapped  # explicit targets win
+    assert given.num_conditions == 1
+    with pytest.raises(ValueError, match="positive"):
+        ring_targets(0)
 
 
 def test_conditions_differ_only_in_the_target(env):

@@ -27,7 +27,9 @@ no target: every condition then looks the same at t = 0.
 
 **Conditions.** Every condition starts at rest with the arm stretched along +x, q_0 = (0, 0) (tip at
 (0.21, 0)); the condition sets the target. Training: 8 fixed targets at angles 22.5° + k·45°
-(k = 0..7) with radii alternating 0.09 m and 0.16 m (two rings of four). Test (``"test:j"``):
+(k = 0..7) with radii alternating 0.09 m and 0.16 m (two rings of four); ``train_rings=n`` gives n staggered
+rings of 8 from 0.06 m to 0.18 m instead (:func:`ring_targets`; MDGPS uses 4, 32 targets, for its network to
+generalise from). Test (``"test:j"``):
 ``num_test_conditions`` = 300 targets drawn once from ``test_seed``, uniform by area in the annulus
 0.05 m ≤ r ≤ 0.19 m (every one at least 0.02 m from the start tip). Kwargs ``train_targets`` /
 ``test_targets`` replace either set.
@@ -130,6 +132,24 @@ def _train_targets() -> np.ndarray:
 TRAIN_TARGETS = _train_targets()
 
 
+def ring_targets(rings: int, per_ring: int = 8, r_min: float = 0.06, r_max: float = 0.18) -> np.ndarray:
+    """``(rings * per_ring, 2)`` targets on ``rings`` rings evenly spaced in radius from ``r_min`` to ``r_max``,
+    ``per_ring`` evenly spaced angles on each, ring i turned by i/rings of the angular spacing (a staggered grid
+    that covers the test annulus for a network to interpolate over).
+
+    :param rings: number of rings (1 puts one ring at the mean radius).
+    :param per_ring: targets per ring.
+    :param r_min: radius of the innermost ring [m].
+    :param r_max: radius of the outermost ring [m].
+    """
+    if rings < 1 or per_ring < 1:
+        raise ValueError(f"rings and per_ring must be positive, got {rings}, {per_ring}.")
+    radii = np.linspace(r_min, r_max, rings) if rings > 1 else np.array([(r_min + r_max) / 2])
+    spacing = 2 * np.pi / per_ring
+    angles = spacing * (np.arange(per_ring)[None, :] + np.arange(rings)[:, None] / rings)
+    return np.stack([radii[:, None] * np.cos(angles), radii[:, None] * np.sin(angles)], axis=-1).reshape(-1, 2)
+
+
 def random_targets(n: int, seed: int, r_min: float = WORKSPACE[0], r_max: float = WORKSPACE[1]) -> np.ndarray:
     """``(n, 2)`` targets uniform by area in the annulus r_min ≤ r ≤ r_max around the shoulder.
 
@@ -174,6 +194,8 @@ class ReacherEnv(MujocoTrajectoryEnv):
     :param render_mode: ``None`` or ``"rgb_array"``.
     :param width: rendered image width.
     :param height: rendered image height.
+    :param train_rings: instead, :func:`ring_targets` with this many rings of 8 (e.g. 4: 32 targets, radii
+        0.06–0.18 m); ignored when ``train_targets`` is given.
     """
 
     def __init__(self, horizon: int = 50, train_targets=None, test_targets=None, num_test_conditions: int = 300,
@@ -181,12 +203,15 @@ class ReacherEnv(MujocoTrajectoryEnv):
                  final_multiplier: float = 10.0, action_weight: float = 0.01, penalty: str = "log",
                  success_radius: float = 0.02, damping: float = DAMPING, armature: float = ARMATURE,
                  torque: float = TORQUE, observation: str = "state", render_mode: str | None = None,
-                 width: int = 480, height: int = 480) -> None:
+                 width: int = 480, height: int = 480, train_rings: int | None = None) -> None:
         if observation not in OBSERVATIONS:
             raise ValueError(f"Unknown observation {observation!r}; use one of {OBSERVATIONS}.")
         if penalty not in ("log", "sqrt"):
             raise ValueError(f"Unknown penalty {penalty!r}; use 'log' or 'sqrt'.")
-        train = TRAIN_TARGETS if train_targets is None else train_targets
+        if train_targets is not None:
+            train = train_targets
+        else:
+            train = TRAIN_TARGETS if train_rings is None else ring_targets(int(train_rings))
         test = random_targets(num_test_conditions, test_seed) if test_targets is None else test_targets
         self.train_targets = np.atleast_2d(np.asarray(train, dtype=np.float64))
         self.test_targets = np.atleast_2d(np.asarray(test, dtype=np.float64))
