@@ -22,14 +22,16 @@ default: &mdgps-defaults
     iterations: 2000
     batch_size: 64
 
-# 2-link reacher, 8 training targets, 300 held-out ones (the PILQR paper's generalisation test); the target is in
-# the observation. Smoke run (5 samples, seed 0, 15 iterations, lqr_flm, 8 targets): the network's cost -15.6 with
-# the const rule (4/8 training and 9/50 held-out targets within 0.02 m) against -5.8 with laplace, whose Laplace
-# estimates of the linearised policy collapsed the step to its minimum (measured with the linearisation ridge 1e-8;
-# not re-measured since). PILQR-MDGPS (10 samples, 12 iterations): -14.7, 3/8 and 6/50. The Must-show needs longer runs.
+# 2-link reacher, 300 held-out targets (the PILQR paper's generalisation test); the target is in the observation.
+# Trained on the env's 8 default targets the network generalised poorly (PILQR-MDGPS, seed 0, 30 iterations: 7/8
+# training but 40 % of 50 held-out targets within 0.02 m; 24 targets: 92 % and 74 % after 25), so the entry trains on
+# 4 staggered rings of 8 (train_rings: 4, 32 targets, radii 0.06-0.18 m). Measured by scripts/bench_mdgps.py
+# (results/mdgps.md). lqr_flm with laplace collapsed its step to the minimum here (8-target smoke run), hence const.
 gps/Reacher-v0:
   <<: *mdgps-defaults
-  n_timesteps: 100000           # 50 iterations of 5 x 8 x 50 (lqr_flm); with local:pilqr (20 samples) 12 iterations
+  n_timesteps: 400000           # 50 iterations of 5 x 32 x 50 (lqr_flm); with local:pilqr (20 samples) 12 iterations
+  env_kwargs:
+    train_rings: 4
   step_rule: const              # PILQR-MDGPS: -params local:pilqr step_rule:res_percent (its own rule)
 
 # Planar peg insertion with a blind policy (joint angles and velocities only: the hole position is not observed),

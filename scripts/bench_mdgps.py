@@ -1,0 +1,220 @@
+"""MDGPS with LQR-FLM, PI2 or PILQR local updates: held-out success of the network against episodes.
+
+    python scripts/bench_mdgps.py --variants pilqr lqr_flm pi2 --seeds 0 1 2
+    python scripts/bench_mdgps.py --report      # table and figure from the runs on disk
+
+Each variant is ``MDGPS(local=<variant>)`` with the env's entry of ``scripts/hyperparams/mdgps.yml`` (its
+``env_kwargs`` too), the local update's own defaults otherwise; PILQR-MDGPS uses its own step rule
+(``res_percent``), the others the entry's. The budget is ``--episodes`` per training condition. Every
+``--eval-every`` episodes per condition the *deterministic network* (``predict``, the mean action) is evaluated
+on the training conditions and on the env's held-out test conditions (Reacher: 300 random targets), one episode
+each, not counted as training. One CSV per (env, variant, seed) under ``results/mdgps/<env>/``, rewritten after
+every evaluation; a finished run is skipped and an unfinished one is rerun from the start.
+
+Report (``results/mdgps.md``, ``results/mdgps.png``), mean ± std over seeds:
+* episodes per condition to the threshold (``--threshold``, 0.9): per seed, the first evaluation whose held-out
+  success is at or above it (runs that never get there are listed as such);
+* the same to 50 % held-out success (a comparison where the threshold is not reached);
+* final held-out success: each seed's mean over its last 3 evaluations;
+* held-out success at the shortest budget among the variants run (the comparison at equal episodes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from common import load_hyperparams
+
+import envs  # noqa: F401  (registers gps/*)
+from gps_agents import MDGPS
+from gps_agents.evaluation import evaluate_conditions
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "results" / "mdgps"
+VARIANTS = ("pilqr", "lqr_flm", "pi2")
+OVERRIDES = {"pilqr": {"step_rule": "res_percent"}}  #: PILQR-MDGPS's own step rule (the original's)
+FIELDS = ["iteration", "episodes_per_condition", "env_steps", "heldout_success", "heldout_cost", "train_success",
+          "train_cost", "sample_success", "policy_kl", "kl", "step_mult", "wall_s"]
+FINAL_WINDOW = 3
+
+
+def run_path(env_id: str, variant: str, seed: int) -> Path:
+    return OUT / env_id.replace("/", "-") / f"{variant}_seed{seed}.csv"
+
+
+def write_rows(path: Path, rows: list[dict]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) -> Path:
+    """Train one variant for ``episodes`` per condition, evaluating the network every ``eval_every`` of them."""
+    path = run_path(env_id, variant, seed)
+    if path.exists():
+        print(f"skip {path.relative_to(ROOT)} (done)")
+        return path
+    th.set_num_threads(1)
+    hyperparams, source = load_hyperparams("mdgps", env_id)
+    hyperparams.pop("n_timesteps")
+    env_kwargs = hyperparams.pop("env_kwargs", None) or {}
+    hyperparams.update({"local": variant, **OVERRIDES.get(variant, {})})
+
+    def make_env():
+        return gym.make(env_id, **env_kwargs)
+
+    agent = MDGPS(env=make_env(), seed=seed, **hyperparams)
+    from stable_baselines3.common.logger import configure
+
+    agent.set_logger(configure(None, []))
+    M, N, T = agent.task.num_conditions, agent.num_samples, agent.task.horizon
+    test = [f"test:{j}" for j in range(make_env().unwrapped.num_test_conditions)]
+    iterations = max(1, episodes // N)
+    every = max(1, eval_every // N)
+    print(f"{env_id} {variant} seed {seed}: {iterations} iterations of {N} samples x {M} conditions ({source})",
+          flush=True)
+    tmp = path.with_suffix(".part")
+    rows: list[dict] = []
+    started = time.time()
+    for it in range(1, iterations + 1):
+        agent.learn(M * N * T, reset_num_timesteps=False, log_interval=0)
+        if it % every and it != iterations:
+            continue
+        v = agent.last_update_info
+        train = evaluate_conditions(agent, make_env, list(range(M)))
+        held = evaluate_conditions(agent, make_env, test)
+        rows.append({"iteration": it, "episodes_per_condition": it * N, "env_steps": agent.num_timesteps,
+                     "heldout_success": held["success_rate"], "heldout_cost": held["cost_mean"],
+                     "train_success": train["success_rate"], "train_cost": train["cost_mean"],
+                     "sample_success": float(np.nanmean(agent.last_samples.success)),
+                     "policy_kl": v.get("train/policy_kl"), "kl": v.get("train/kl"),
+                     "step_mult": v.get("train/step_mult"), "wall_s": round(time.time() - started, 1)})
+        r = rows[-1]
+        print(f"  it {it:3d} ({it * N} episodes/cond): held-out {r['heldout_success']:.3f} train "
+              f"{r['train_success']:.3f} rollouts {r['sample_success']:.2f} ({r['wall_s']:.0f} s)", flush=True)
+        write_rows(tmp, rows)
+    tmp.replace(path)
+    print(f"wrote {path.relative_to(ROOT)} ({time.time() - started:.0f} s)", flush=True)
+    return path
+
+
+# ----------------------------------------------------------------------------- report
+def load_runs(env_id: str, variant: str) -> dict[int, list[dict]]:
+    runs = {}
+    for path in sorted((OUT / env_id.replace("/", "-")).glob(f"{variant}_seed*.csv")):
+        with open(path) as fh:
+            rows = [{k: float(v) if v not in ("", "None") else np.nan for k, v in row.items()}
+                    for row in csv.DictReader(fh)]
+        runs[int(path.stem.split("_seed")[1])] = rows
+    return runs
+
+
+def episodes_to(rows: list[dict], threshold: float) -> float:
+    """Episodes per condition at the first evaluation with held-out success ≥ ``threshold`` (inf if none)."""
+    hit = [r["episodes_per_condition"] for r in rows if r["heldout_success"] >= threshold]
+    return float(hit[0]) if hit else np.inf
+
+
+def mean_std(values) -> str:
+    values = np.asarray(values, dtype=float)
+    return f"{values.mean():.3g} ± {values.std():.2g}" if values.size else "—"
+
+
+def report(env_id: str, threshold: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = {v: load_runs(env_id, v) for v in VARIANTS}
+    hyperparams, _ = load_hyperparams("mdgps", env_id)
+    env = gym.make(env_id, **(hyperparams.get("env_kwargs") or {})).unwrapped
+    M, n_test = env.num_conditions, env.num_test_conditions
+    lines = [f"# MDGPS on {env_id}: LQR-FLM, PI2 and PILQR local updates", "",
+             "Made by `scripts/bench_mdgps.py` (its docstring has the method); commands:", "", "```"]
+    for v in VARIANTS:
+        if runs[v]:
+            episodes = int(max(r[-1]["episodes_per_condition"] for r in runs[v].values()))
+            seeds = " ".join(str(s) for s in sorted(runs[v]))
+            lines.append(f"MUJOCO_GL=egl .venv/bin/python scripts/bench_mdgps.py --env {env_id} --variants {v} "
+                         f"--seeds {seeds} --episodes {episodes}")
+    lines += [f"MUJOCO_GL=egl .venv/bin/python scripts/bench_mdgps.py --env {env_id} --report", "```", "",
+              f"Env kwargs {hyperparams.get('env_kwargs') or {}}: {M} training conditions, {n_test} held-out ones. "
+              f"*held-out success*: share of the {n_test} held-out conditions on which the deterministic network "
+              f"succeeds (Reacher: fingertip within 0.02 m of the target at the last step). Episodes are per "
+              f"training condition (× {M} for the total). Mean ± std over seeds.", "",
+              f"| variant | seeds | episodes/cond run | episodes/cond to {threshold:.0%} held-out (per seed) | "
+              f"mean ± std | to 50 % (per seed) | final held-out success | final train success |",
+              "|---|---|---|---|---|---|---|---|"]
+    budgets = [rows[-1]["episodes_per_condition"] for v in VARIANTS for rows in runs[v].values()]
+    common = min(budgets) if budgets else 0
+    lines[-2] = lines[-2].replace("final train success |", f"final train success | held-out success at {common:.0f} "
+                                  "episodes/cond |")
+    lines[-1] += "---|"
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for v in VARIANTS:
+        if not runs[v]:
+            lines.append(f"| {v} | 0 | not run | — | — | — | — | — | — |")
+            continue
+        reach = {s: episodes_to(rows, threshold) for s, rows in runs[v].items()}
+        finite = [e for e in reach.values() if np.isfinite(e)]
+        per_seed = ", ".join(f"s{s}: {e:.0f}" if np.isfinite(e) else f"s{s}: never" for s, e in reach.items())
+        summary = mean_std(finite) + ("" if len(finite) == len(reach) else f" ({len(finite)}/{len(reach)} seeds)")
+        fin = [np.mean([r["heldout_success"] for r in rows[-FINAL_WINDOW:]]) for rows in runs[v].values()]
+        fin_train = [np.mean([r["train_success"] for r in rows[-FINAL_WINDOW:]]) for rows in runs[v].values()]
+        run_len = max(r[-1]["episodes_per_condition"] for r in runs[v].values())
+        at_common = [next(r["heldout_success"] for r in rows if r["episodes_per_condition"] >= common)
+                     for rows in runs[v].values()]
+        half = ", ".join(f"s{s}: {e:.0f}" if np.isfinite(e) else f"s{s}: never"
+                         for s, e in ((s, episodes_to(rows, 0.5)) for s, rows in runs[v].items()))
+        lines.append(f"| {v} | {len(runs[v])} | {run_len:.0f} | {per_seed} | {summary} | {half} | {mean_std(fin)} | "
+                     f"{mean_std(fin_train)} | {mean_std(at_common)} |")
+        n = min(len(r) for r in runs[v].values())
+        rows0 = next(iter(runs[v].values()))
+        episodes = np.array([r["episodes_per_condition"] for r in rows0[:n]])
+        values = np.array([[r["heldout_success"] for r in rows[:n]] for rows in runs[v].values()])
+        m, s = values.mean(0), values.std(0)
+        ax.plot(episodes, m, label=f"{v} ({len(runs[v])} seeds)")
+        ax.fill_between(episodes, m - s, m + s, alpha=0.2)
+    ax.axhline(threshold, color="gray", lw=0.8, ls="--")
+    ax.set_xlabel("episodes per training condition")
+    ax.set_ylabel(f"held-out success ({n_test} targets)")
+    ax.set_title(f"MDGPS on {env_id}")
+    ax.legend()
+    fig.tight_layout()
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(ROOT / "results" / "mdgps.png", dpi=110)
+    lines += ["", "![held-out success](mdgps.png)", ""]
+    (ROOT / "results" / "mdgps.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="gps/Reacher-v0", help="env id")
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--episodes", type=int, default=600, help="budget: episodes per training condition")
+    parser.add_argument("--eval-every", type=int, default=20, help="evaluate every this many episodes per condition")
+    parser.add_argument("--threshold", type=float, default=0.9, help="held-out success of episodes-to-threshold")
+    parser.add_argument("--report", action="store_true", help="only write the table and the figure")
+    args = parser.parse_args(argv)
+    if not args.report:
+        for seed in args.seeds:
+            for variant in args.variants:
+                run(args.env, variant, seed, args.episodes, args.eval_every)
+    report(args.env, args.threshold)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
