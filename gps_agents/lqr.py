@@ -13,7 +13,8 @@ leading batch axes (one per condition); a batch is solved by one call.
   second-order dynamics terms (DDP).
 * :func:`anchor_surrogate` — the KL-regularised surrogate (c − η log p̄(u|x)) / (η + ν) of LQR-FLM,
   MDGPS and PILQR (reference/gps_codebase.md §2.6); its LQR solution is the max-entropy controller
-  N(K x + k, Q̃_uu⁻¹) given by :func:`controller_from_backward`.
+  N(K x + k, Q̃_uu⁻¹) given by :func:`controller_from_backward`. :func:`policy_weighted_surrogate` adds a
+  per-step weighted KL to a second reference (GPS, BADMM).
 * :func:`state_marginals`, :func:`forward_pass` — state (state-action) marginals under a TVLG controller
   and linear-Gaussian dynamics.
 * :func:`expected_cost` — the Laplace estimate E[l_t] under those marginals.
@@ -173,6 +174,39 @@ def surrogate_from_quadratic(C: np.ndarray, c: np.ndarray, M: np.ndarray, v: np.
     w = eta * scale
     return (C * scale[..., None, None, None] + M * w[..., None, None, None],
             c * scale[..., None, None] + v * w[..., None, None])
+
+
+def policy_weighted_surrogate(C: np.ndarray, c: np.ndarray, M: np.ndarray, v: np.ndarray, eta: float,
+                              M_policy: np.ndarray, v_policy: np.ndarray,
+                              weight: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The surrogate (l − η log p̄ − ν_t log π̄) / (η + ν_t) of GPS and BADMM (reference/gps_codebase.md §2.12),
+    with a per-step weight ν_t on the KL to a second reference π̄ (the policy's linearisation).
+
+    Its LQR solution is p(u|x) ∝ exp(−Q_t / (η + ν_t)): the entropy term of step t carries η + ν_t, so each
+    step has its own temperature. Dividing step t by its own η + ν_t would put the factor (η + ν_{t+1})/(η + ν_t)
+    on the value of the next step (the original multiplied it in inside its backward pass). We divide every
+    step by one common η + mean_t ν_t instead, which leaves the backward pass as it is (gains and values are
+    those of the unnormalised problem, scaled), and return the per-step factor that turns its Q̃_uu into the
+    controller's precision Q_uu / (η + ν_t). With ν = 0 the surrogate and the factor (exactly 1) are those of
+    :func:`surrogate_from_quadratic`, to the bit.
+
+    :param C: cost Hessians ``(T, n, n)`` (Lagrange terms already folded in, if any).
+    :param c: cost gradients ``(T, n)``.
+    :param M: −log p̄ as a quadratic (:func:`policy_log_quadratic`) ``(T, n, n)``.
+    :param v: its linear term ``(T, n)``.
+    :param eta: η of the KL bound to p̄.
+    :param M_policy: −log π̄ as a quadratic ``(T, n, n)``.
+    :param v_policy: its linear term ``(T, n)``.
+    :param weight: ν_t ≥ 0 ``(T,)``.
+    :returns: ``(C̃, c̃, factor)``; the controller's precision at step t is factor_t · Q̃_uu,t.
+    """
+    weight = np.asarray(weight, dtype=np.float64)
+    common = eta + weight.mean()
+    scale = 1.0 / common
+    w_eta, w_policy = eta * scale, weight * scale
+    C_tilde = C * scale + M * w_eta + M_policy * w_policy[:, None, None]
+    c_tilde = c * scale + v * w_eta + v_policy * w_policy[:, None]
+    return C_tilde, c_tilde, common / (eta + weight)
 
 
 class StateMarginals(NamedTuple):

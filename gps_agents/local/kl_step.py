@@ -8,6 +8,10 @@ geometric bisection (warm-started, at most ×10 per step) until |KL − ε| < 0.
 positive definite is fixed by raising η (which pulls Q̃_uu towards the anchor's precision), with the
 increment doubling each time, as in the original. Each condition has its own search (one backward and one
 forward pass per bisection step).
+
+GPS and BADMM add a second, per-step weighted KL term to the policy's linearisation π̄ (``policy``,
+``policy_weight``): the surrogate becomes (l − η log p̄ − ν_t log π̄) / (η + ν_t)
+(:func:`~gps_agents.lqr.policy_weighted_surrogate`), while the bound ε stays on the KL to p̄.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from gps_agents.linear_gaussian import LinearGaussianController, stack_controlle
 from gps_agents.lqr import (
     backward_pass,
     policy_log_quadratic,
+    policy_weighted_surrogate,
     state_marginals,
     surrogate_from_quadratic,
     trajectory_kl,
@@ -51,7 +56,8 @@ def stack_dynamics(dynamics: list[LinearGaussianDynamics]) -> tuple[np.ndarray, 
 def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGaussianDynamics], C: np.ndarray,
                         c: np.ndarray, epsilon: np.ndarray, eta0: np.ndarray, min_eta: float = 1e-8,
                         max_eta: float = 1e16, max_iter: int = 50, del0: float = 1e-4, tol: float = 0.1,
-                        iteration: int | None = None) -> KLStepResult:
+                        iteration: int | None = None, policy: LinearGaussianController | None = None,
+                        policy_weight: np.ndarray | None = None) -> KLStepResult:
     """One LQR-FLM update of M controllers.
 
     :param prev: anchors p̄ (the previous controllers) ``(M, T, ...)``.
@@ -66,13 +72,27 @@ def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGau
     :param del0: first increment of η when Q̃_uu is not positive definite.
     :param tol: relative KL tolerance.
     :param iteration: the algorithm's iteration, for error messages.
+    :param policy: a second reference π̄ ``(M, T, ...)`` whose KL the step pays for at ν_t per step (GPS, BADMM);
+        ``None`` for plain LQR-FLM.
+    :param policy_weight: ν_t ≥ 0 ``(M, T)`` (with ``policy``).
     :raises PDSearchError: naming the condition (and iteration) if no PD solution exists for any η.
     """
     epsilon = np.broadcast_to(np.asarray(epsilon, dtype=np.float64), (len(dynamics),))
     eta0 = np.asarray(eta0, dtype=np.float64)
     # Each condition on its own (in threads): its arrays stay in cache and are views, not the copies that
     # selecting the still-active conditions of a batch made at every bisection step (1.7x faster at dX=26).
-    steps = condition_map(lambda m: _condition_step(prev[m], dynamics[m], C[m], c[m], float(epsilon[m]),
+    if (policy is None) != (policy_weight is None):
+        raise ValueError("policy and policy_weight go together.")
+
+    def surrogate(m: int):
+        log_quadratic = policy_log_quadratic(prev[m])[:2]  # −log p̄ as (M, v), the same for every η
+        if policy is None:
+            return lambda eta: (*surrogate_from_quadratic(C[m], c[m], *log_quadratic, eta), None)
+        policy_quadratic = policy_log_quadratic(policy[m])[:2]
+        return lambda eta: policy_weighted_surrogate(C[m], c[m], *log_quadratic, eta, *policy_quadratic,
+                                                     policy_weight[m])
+
+    steps = condition_map(lambda m: _condition_step(prev[m], dynamics[m], surrogate(m), float(epsilon[m]),
                                                     float(eta0[m]), min_eta, max_eta, max_iter, del0, tol, m,
                                                     iteration), len(dynamics))
     controllers, eta, kl, passes, converged = zip(*steps, strict=True)
@@ -80,15 +100,14 @@ def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGau
                         np.array(converged))
 
 
-def _condition_step(prev, dyn, C, c, epsilon, eta, min_eta, max_eta, max_iter, del0, tol, m, iteration):
-    """Geometric bisection on η for one condition → (controller, η, KL, passes, converged)."""
+def _condition_step(prev, dyn, surrogate, epsilon, eta, min_eta, max_eta, max_iter, del0, tol, m, iteration):
+    """Geometric bisection on η for one condition → (controller, η, KL, passes, converged); ``surrogate(η)`` gives
+    the surrogate cost and the factor of the precision (``None`` for 1)."""
     eta = float(np.clip(eta, min_eta, max_eta))
     lo, hi = min_eta, max_eta
-    log_quadratic = policy_log_quadratic(prev)[:2]  # −log p̄ as (M, v), the same for every η
     best, kl, passes, done = prev, np.inf, 0, False
     for _ in range(max_iter):
-        best, eta, extra, last_failed = _pd_backward(log_quadratic, dyn.F, dyn.f, C, c, eta, max_eta, del0, m,
-                                                     iteration)
+        best, eta, extra, last_failed = _pd_backward(surrogate, dyn.F, dyn.f, eta, max_eta, del0, m, iteration)
         if np.isfinite(last_failed):  # η at or below a value that failed the PD test is never tried again
             lo = max(lo, last_failed)
         passes += 1 + extra
@@ -107,7 +126,7 @@ def _condition_step(prev, dyn, C, c, epsilon, eta, min_eta, max_eta, max_iter, d
     return best, eta, kl, passes, done
 
 
-def _pd_backward(log_quadratic, F, f, C, c, eta, max_eta, del0, condition, iteration):
+def _pd_backward(surrogate, F, f, eta, max_eta, del0, condition, iteration):
     """Backward pass at η, raising η while Q̃_uu is not PD.
 
     The increment starts at max(del0, η/10) and doubles (the original's started at del0 = 1e-4 whatever
@@ -117,9 +136,11 @@ def _pd_backward(log_quadratic, F, f, C, c, eta, max_eta, del0, condition, itera
     extra, last_failed = 0, np.nan
     delta = max(del0, 0.1 * eta)
     while True:
-        result = backward_pass(F, f, *surrogate_from_quadratic(C, c, *log_quadratic, eta))
+        C_tilde, c_tilde, factor = surrogate(eta)
+        result = backward_pass(F, f, C_tilde, c_tilde)
         if result.failed_step < 0:
-            return LinearGaussianController.from_precision(result.K, result.k, result.Quu), eta, extra, last_failed
+            precision = result.Quu if factor is None else result.Quu * factor[:, None, None]
+            return LinearGaussianController.from_precision(result.K, result.k, precision), eta, extra, last_failed
         last_failed = eta
         eta += delta
         delta *= 2.0
