@@ -8,8 +8,9 @@ precision-weighted regression
     L(θ) = 1/(2B) Σ_b w_b (u_b − μ_θ(o_b))ᵀ P_b (u_b − μ_θ(o_b)),     u_b = K x_b + k, P_b = Σ⁻¹,
 
 (:func:`precision_weighted_loss`), fitted with Adam and weight decay; in σ² it has the closed-form minimiser
-σ_j² = 1 / mean_b (P_b)_jj (:func:`closed_form_variance`). Inputs are normalised by the fit data's mean and
-standard deviation, stored with the policy as buffers (so ``state_dict`` saves them).
+σ_j² = 1 / mean_b (P_b)_jj, a weighted mean where the samples are weighted (:func:`closed_form_variance`). Inputs
+are normalised by the fit data's mean and standard deviation, stored with the policy as buffers (so ``state_dict``
+saves them).
 
 Deliberate differences from the original (cbfinn/gps ``policy_opt_tf``): the normaliser is recomputed at every
 fit, with the first layer re-parametrised so that the function the network computes is unchanged (the original
@@ -54,15 +55,21 @@ def normalized_weights(weights: np.ndarray) -> np.ndarray:
 
 
 def closed_form_variance(precision: np.ndarray, weights: np.ndarray, ent_reg: float = 0.0) -> np.ndarray:
-    """σ² = 1 / diag(A), A = (Σ_b P_b + 2 B ent_reg 𝟙) / Σ_b w_b: the diagonal Σ_π minimising the mean KL
-    (with ``ent_reg`` = 0 and unit weights, 1 / mean_b (P_b)_jj).
+    """σ² = 1 / diag(A), A = (Σ_b w_b P_b + 2 B ent_reg 𝟙) / Σ_b w_b: the diagonal Σ_π minimising the weighted
+    mean KL Σ_b w_b KL(π ‖ p_b) (with ``ent_reg`` = 0 and unit weights, 1 / mean_b (P_b)_jj).
+
+    The original summed the *unweighted* precisions over the weights' sum, which is the minimiser only for uniform
+    weights: with GPS's uneven dual weights (mean 1 after :func:`normalized_weights`, but divided by their median)
+    it inflated σ² by Σ_b w_b / B at every S-step, and BADMM's controllers, pulled to the policy, inherited it (on
+    DoubleIntegrator their variance doubled every iteration and the cost grew tenfold in eight).
 
     :param precision: the controllers' precisions, *without* the weights, ``(B, dU, dU)``.
     :param weights: the normalised weights ``(B,)``.
     :param ent_reg: entropy regularisation of the original (0 by default).
     """
     B, dU = precision.shape[0], precision.shape[-1]
-    A = (precision.sum(0) + 2.0 * B * ent_reg * np.ones((dU, dU))) / weights.sum()
+    weighted = precision.sum(0) if np.all(weights == 1.0) else np.einsum("b,bij->ij", weights, precision)
+    A = (weighted + 2.0 * B * ent_reg * np.ones((dU, dU))) / weights.sum()
     return 1.0 / np.diag(A)
 
 
