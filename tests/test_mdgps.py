@@ -21,6 +21,7 @@ from gps_agents.linear_gaussian import LinearGaussianController
 from gps_agents.local.kl_step import KLStepResult, PDSearchError, stack_dynamics
 from gps_agents.local.policy_kl import (
     anchored_step,
+    controller_policy_kl,
     geometric_mixture,
     kl_bounded_towards,
     policy_controller_kl,
@@ -84,17 +85,21 @@ def test_closed_form_variance_minimises_the_mean_kl_over_diagonal_covariances():
             assert cov_terms(other) > cov_terms(var)
 
 
-def test_policy_controller_kl_matches_torch():
+@pytest.mark.parametrize("direction", ["policy_controller", "controller_policy"])
+def test_policy_controller_kl_matches_torch(direction):
+    """KL(π ‖ p) of the S-step and the 2014 constraint, and KL(p ‖ π) of BADMM's ν."""
     rng = np.random.default_rng(2)
     N, T, dX, dU = 4, 3, 5, 2
     controller = random_controller(rng, T, dX, dU)
     X, mean = rng.standard_normal((N, T, dX)), rng.standard_normal((N, T, dU))
     var = rng.uniform(0.1, 1.0, dU)
-    ours = policy_controller_kl(mean, var, controller, X)
+    kl = policy_controller_kl if direction == "policy_controller" else controller_policy_kl
+    ours = kl(mean, var, controller, X)
     target = np.einsum("tij,ntj->nti", controller.K, X) + controller.k
     pi = MultivariateNormal(th.as_tensor(mean), covariance_matrix=th.diag_embed(th.as_tensor(var).expand(N, T, dU)))
     p = MultivariateNormal(th.as_tensor(target), covariance_matrix=th.as_tensor(controller.cov).expand(N, T, dU, dU))
-    np.testing.assert_allclose(ours, kl_divergence(pi, p).numpy(), rtol=1e-10)
+    pair = (pi, p) if direction == "policy_controller" else (p, pi)
+    np.testing.assert_allclose(ours, kl_divergence(*pair).numpy(), rtol=1e-10)
 
 
 # ---------------------------------------------------------------------------------------------- the fit

@@ -17,7 +17,8 @@ KL to π̄ falls monotonically from KL(p ‖ π̄) at α = 0 to 0 at α = 1, so 
 solution, around a fallback anchor instead.
 
 :func:`policy_controller_kl` is the S-step's objective, Σ_t KL(π_θ(u|o) ‖ p(u|x)) per sample, for the network's
-diagonal Gaussian.
+diagonal Gaussian (the KL of the 2014 GPS constraint); :func:`controller_policy_kl` is the other direction, KL(p ‖ π_θ),
+that BADMM's dual ν_t follows.
 """
 
 from __future__ import annotations
@@ -106,8 +107,28 @@ def policy_controller_kl(policy_mean: np.ndarray, policy_var: np.ndarray, contro
     P = controller.precision
     maha = np.einsum("nti,tij,ntj->nt", diff, P, diff)
     trace = np.einsum("tjj,j->t", P, policy_var)
-    logdet_c = 2.0 * np.log(np.diagonal(controller.chol, axis1=-2, axis2=-1)).sum(-1)
-    return 0.5 * (maha + trace - controller.dU + logdet_c - np.log(policy_var).sum())
+    return 0.5 * (maha + trace - controller.dU + _logdet(controller) - np.log(policy_var).sum())
+
+
+def controller_policy_kl(policy_mean: np.ndarray, policy_var: np.ndarray, controller: LinearGaussianController,
+                         X: np.ndarray) -> np.ndarray:
+    """KL(N(K x + k, Σ) ‖ N(μ_θ(o), diag σ²)) at every sample and step, ``(N, T)``: the other direction of
+    :func:`policy_controller_kl`, the one BADMM's policy dual ν_t follows (reference §2.12).
+
+    :param policy_mean: the network's means ``(N, T, dU)``.
+    :param policy_var: its variance σ² ``(dU,)``.
+    :param controller: the local controller ``(T, ...)``.
+    :param X: the states ``(N, T, dX)``.
+    """
+    diff = np.einsum("tij,ntj->nti", controller.K, X) + controller.k - policy_mean
+    maha = np.einsum("nti,i->nt", diff * diff, 1.0 / policy_var)
+    trace = np.einsum("tjj,j->t", controller.cov, 1.0 / policy_var)
+    return 0.5 * (maha + trace - controller.dU + np.log(policy_var).sum() - _logdet(controller))
+
+
+def _logdet(controller: LinearGaussianController) -> np.ndarray:
+    """log |Σ_t| from the Cholesky factors ``(..., T)``."""
+    return 2.0 * np.log(np.diagonal(controller.chol, axis1=-2, axis2=-1)).sum(-1)
 
 
 def anchored_step(step: Callable[[LinearGaussianController, np.ndarray], Any], anchor: LinearGaussianController,
