@@ -84,6 +84,14 @@ class PolicyGMMPrior(GMMPrior):
         keep = self.max_samples if self.mode == "add" else len(X)
         self.X = X if self.X is None or self.mode == "replace" else np.concatenate([self.X, X])[-keep:]
         self.obs = obs if self.obs is None or self.mode == "replace" else np.concatenate([self.obs, obs])[-keep:]
+        self.refresh(mean_actions)
+
+    def refresh(self, mean_actions) -> None:
+        """Re-evaluate the network on the window's observations and refit, adding nothing (after a further
+        S-step on the same samples: the original's inner iterations of BADMM).
+
+        :param mean_actions: the network's mean, ``obs (..., dO) -> (..., dU)``.
+        """
         self.U = mean_actions(self.obs)
         self.refit()
 

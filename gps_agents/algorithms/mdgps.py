@@ -242,15 +242,20 @@ class MDGPS(LQRFLM):
             self.max_mult_schedule = horizon_schedule(h["max_step_mult"], T, "max_step_mult")
             self.eta = np.full((M, T) if h["cons_per_step"] else (M,), h["initial_eta"])
             self.step_mult = np.ones((M, T))
+        self._setup_policy_priors()
+        self.prev_anchor: LinearGaussianController | None = None
+        self.prev_mc: float | None = None
+
+    def _setup_policy_priors(self) -> None:
+        """One GMM prior of the policy linearisation per condition (or none)."""
+        h = self.hyper
         self.policy_priors = None
         if h["policy_prior"] == "gmm":
             self.policy_priors = [PolicyGMMPrior(h["prior_max_clusters"], h["prior_min_samples_per_cluster"],
                                                  h["policy_prior_max_samples"], h["policy_prior_strength"],
                                                  None if self.seed is None else (self.seed * 1000 + 500 + m) % 2**32,
                                                  h["prior_em_iterations"], h["prior_max_points"],
-                                                 h["policy_sample_mode"]) for m in range(M)]
-        self.prev_anchor: LinearGaussianController | None = None
-        self.prev_mc: float | None = None
+                                                 h["policy_sample_mode"]) for m in range(self.task.num_conditions)]
 
     def _set_controllers(self, controllers: LinearGaussianController) -> None:
         self.controllers = controllers  # the network acts; the controllers only teach it
@@ -300,15 +305,23 @@ class MDGPS(LQRFLM):
                        "time/s_step_s": time.perf_counter() - c_done})
         return values
 
-    def linearize(self, samples: TrajectorySamples) -> LinearGaussianController:
-        """π̄ of every condition around its samples ``(M, T, ...)`` (updating the policy priors)."""
+    def linearize(self, samples: TrajectorySamples, add_samples: bool = True) -> LinearGaussianController:
+        """π̄ of every condition around its samples ``(M, T, ...)`` (updating the policy priors).
+
+        :param samples: the iteration's samples.
+        :param add_samples: add them to the priors' windows; ``False`` re-evaluates the network on the windows only
+            (a further linearisation around samples already added).
+        """
         mean = self.policy.mean_actions(samples.obs)
         var = self.policy.variance.numpy()
         out = []
         for m in range(self.task.num_conditions):
             prior = None
             if self.policy_priors is not None:
-                self.policy_priors[m].update_policy(samples.X[m], samples.obs[m], self.policy.mean_actions)
+                if add_samples:
+                    self.policy_priors[m].update_policy(samples.X[m], samples.obs[m], self.policy.mean_actions)
+                else:
+                    self.policy_priors[m].refresh(self.policy.mean_actions)
                 prior = self.policy_priors[m].eval(samples.X[m], mean[m])
             out.append(linearize_policy(samples.X[m], mean[m], var, prior, self.hyper["linearization_regularization"]))
         return stack_controllers(out)
@@ -381,21 +394,30 @@ class MDGPS(LQRFLM):
                                         "train/policy_pull": float(np.mean(alphas)),
                                         "train/temperature": float(np.mean(temperatures))}
 
-    def _s_step(self, samples: TrajectorySamples, new: LinearGaussianController) -> dict[str, float]:
-        """Fit the network to the new controllers along the samples; log its KL to them before and after."""
+    def _s_step(self, samples: TrajectorySamples, new: LinearGaussianController, weights: np.ndarray | None = None,
+                target_offset: np.ndarray | None = None) -> dict[str, float]:
+        """Fit the network to the new controllers along the samples; log its KL to them before and after.
+
+        :param samples: the iteration's samples.
+        :param new: the controllers to teach ``(M, T, ...)``.
+        :param weights: per-sample weights ``(M, N, T)`` (GPS: its duals; default uniform).
+        :param target_offset: added to the controllers' mean actions ``(M, N, T, dU)`` (BADMM's Lagrange terms).
+        """
         X, obs = samples.X, samples.obs
         target = np.einsum("mtij,mntj->mnti", new.K, X) + new.k[:, None]
+        if target_offset is not None:
+            target = target + target_offset
         precision = np.broadcast_to(new.precision[:, None], (*X.shape[:3], *new.precision.shape[-2:]))
-
-        def policy_kl() -> float:
-            mean, var = self.policy.mean_actions(obs), self.policy.variance.numpy()
-            return float(np.mean([policy_controller_kl(mean[m], var, new[m], X[m]).sum(-1).mean()
-                                  for m in range(len(X))]))
-
-        before = policy_kl()
-        fit = self.policy.fit(obs, target, precision, self.rng)
-        return {"train/policy_kl_before": before, "train/policy_kl": policy_kl(),
+        before = float(self.policy_kl(samples, new).sum(-1).mean())
+        fit = self.policy.fit(obs, target, precision, self.rng, weights)
+        return {"train/policy_kl_before": before, "train/policy_kl": float(self.policy_kl(samples, new).sum(-1).mean()),
                 "train/policy_loss": fit["loss_after"]}
+
+    def policy_kl(self, samples: TrajectorySamples, controllers: LinearGaussianController) -> np.ndarray:
+        """KL(π_θ(u|o) ‖ p(u|x)) per condition and step, averaged over the samples ``(M, T)``."""
+        mean, var = self.policy.mean_actions(samples.obs), self.policy.variance.numpy()
+        return np.stack([policy_controller_kl(mean[m], var, controllers[m], samples.X[m]).mean(0)
+                         for m in range(len(samples.X))])
 
     # ------------------------------------------------------------------ persistence
     def _resume_arrays(self) -> dict[str, np.ndarray]:
