@@ -1,7 +1,7 @@
 """SB3 contract tests, parametrized over every agent (SB3's test_save_load / test_callbacks style).
 
 Add each new agent to AGENT_CASES with a small, fast configuration; a case named ``algo:variant`` runs the agent
-``ALGOS[algo]`` in another configuration (MDGPS with each of its local updates).
+``ALGOS[algo]`` in another configuration (MDGPS with each of its local updates, GPS with BADMM).
 """
 
 import io
@@ -21,6 +21,9 @@ from gps_agents.evaluation import condition_vec_env
 MDGPS_POLICY = {"net_arch": [32, 32], "iterations": 100}
 # name -> (env id, constructor kwargs, env steps of two iterations)
 AGENT_CASES = {
+    "gps": ("gps/DoubleIntegrator-v0", {"num_samples": 2, "policy_kwargs": MDGPS_POLICY}, 2 * 4 * 2 * 100),
+    "gps:badmm": ("gps/DoubleIntegrator-v0", {"method": "badmm", "num_samples": 2, "policy_kwargs": MDGPS_POLICY},
+                  2 * 4 * 2 * 100),
     "ilqg": ("gps/DoubleIntegrator-v0", {"max_iter": 30}, 2 * 4 * 100),
     "lqr_flm": ("gps/DoubleIntegrator-v0", {"num_samples": 2}, 2 * 4 * 2 * 100),
     "mdgps": ("gps/DoubleIntegrator-v0", {"num_samples": 2, "policy_kwargs": MDGPS_POLICY}, 2 * 4 * 2 * 100),

@@ -1,0 +1,43 @@
+# Hyperparameters of GPS (gps_agents.GPS), RL-Zoo style: one entry per env id, `default` for the rest.
+#
+# Script keys: n_timesteps (env steps; -n overrides it), env_kwargs (gym.make kwargs; --env-kwargs overrides them).
+# Every other key is a constructor argument of GPS (see `python -c "import gps_agents; help(gps_agents.GPS)"`);
+# policy_kwargs go to the network (gps_agents.GaussianMLPPolicy). The entries leave the method's own settings
+# (dual_rate, inner_iterations, weight_rule) at their per-method defaults, so one entry serves both methods:
+#
+#   python scripts/train.py --algo gps --env gps/Insertion2D-v0                       # Levine & Abbeel 2014
+#   python scripts/train.py --algo gps --env gps/Insertion2D-v0 -params method:badmm  # BADMM (4 S-steps/iteration)
+#
+# One iteration runs num_samples episodes from every training condition from the local controllers (never from the
+# network). evaluate.py acts with the network: `--conditions test` (or `all`) scores the held-out conditions too.
+
+default: &gps-defaults
+  n_timesteps: 40000            # 20 iterations of 5 samples x 4 conditions x 100 steps
+  method: dual_gd
+  num_samples: 5
+  init: lqr
+  init_var: 1.0
+  policy_kwargs:
+    net_arch: [64, 64]
+    iterations: 2000
+    batch_size: 64
+
+# 2-link reacher, 8 training targets, 300 held-out ones; the target is in the observation.
+gps/Reacher-v0:
+  <<: *gps-defaults
+  n_timesteps: 100000           # 50 iterations of 5 x 8 x 50
+
+# Planar peg insertion with a blind policy (joint angles and velocities only), trained on the 4 base offsets,
+# tested on the 9 held-out ones (`--conditions test`): the generalisation experiment of GPS 2014.
+gps/Insertion2D-v0:
+  <<: *gps-defaults
+  n_timesteps: 40000            # 20 iterations
+  env_kwargs:
+    observation: blind
+
+# PR2-style arm opens a door; the policy sees the arm's joints (and the hinge) only, not the base offset.
+gps/Door-v0:
+  <<: *gps-defaults
+  n_timesteps: 40000            # 20 iterations of 5 x 4 x 100
+  env_kwargs:
+    observation: blind
