@@ -22,20 +22,25 @@ default: &gps-defaults
     iterations: 2000
     batch_size: 64
 
-# 2-link reacher, 8 training targets, 300 held-out ones; the target is in the observation.
+# 2-link reacher, 8 training targets, 300 held-out ones; the target is in the observation. Smoke runs (seed 0,
+# 15 iterations = -n 30000, this entry; the network, deterministic): dual_gd cost -11.8 on the training targets,
+# 1/8 within 0.02 m, 14/300 held-out; badmm -14.5, 4/8, 46/300 (MDGPS's smoke run, mdgps.yml: -15.6, 4/8).
 gps/Reacher-v0:
   <<: *gps-defaults
   n_timesteps: 100000           # 50 iterations of 5 x 8 x 50
 
 # Planar peg insertion with a blind policy (joint angles and velocities only), trained on the 4 base offsets,
-# tested on the 9 held-out ones (`--conditions test`): the generalisation experiment of GPS 2014.
+# tested on the 9 held-out ones (`--conditions test`): the generalisation experiment of GPS 2014. Smoke runs (seed 0,
+# 12 iterations = -n 24000, blind): the network inserts on 2/4 training and 5/9 held-out positions with dual_gd
+# (λ grew to 1.2 on average: the blind network cannot follow four controllers), 2/4 and 3/9 with badmm (MDGPS's
+# smoke run, mdgps.yml: 1/4 and 5/9). One seed each: not a comparison; the Must-show needs longer, seeded runs.
 gps/Insertion2D-v0:
   <<: *gps-defaults
   n_timesteps: 40000            # 20 iterations
   env_kwargs:
     observation: blind
 
-# PR2-style arm opens a door; the policy sees the arm's joints (and the hinge) only, not the base offset.
+# PR2-style arm opens a door; the policy sees the arm's joints (and the hinge) only, not the base offset. Not run yet.
 gps/Door-v0:
   <<: *gps-defaults
   n_timesteps: 40000            # 20 iterations of 5 x 4 x 100
