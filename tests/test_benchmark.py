@@ -179,10 +179,13 @@ def test_report_steps_to_threshold_bounds_and_ratios(tmp_path):
 
 # ---------------------------------------------------------------------------------------------- grid and baselines
 def test_default_grid_has_every_method_on_the_three_tasks():
+    from gps_agents import ALGOS
+
     grid = load_grid(benchmark.DEFAULT_GRID)
     assert set(grid.envs) == {"gps/Insertion2D-v0", "gps/Reacher-v0", "gps/Pusher-v0"} and grid.seeds == [0, 1, 2]
-    assert set(grid.algos) == {"ilqg", "lqr_flm", "pi2", "pilqr", "trpo", "ddpg", "td3", "sac", "ppo"}
-    assert grid.known_model == ["ilqg"] and len(grid.runs) == 3 * 9 * 3
+    methods = set(ALGOS) | {"trpo", "ddpg", "td3", "sac", "ppo"}  # every trajectory agent that exists, every baseline
+    assert set(grid.algos) == methods
+    assert grid.known_model == ["ilqg"] and len(grid.runs) == 3 * len(methods) * 3
     budgets = {(r.env, r.algo): r.budget for r in grid.runs}
     assert budgets["gps/Pusher-v0", "lqr_flm"] == 40000  # its hyperparameter file's n_timesteps
     assert budgets["gps/Reacher-v0", "sac"] == 50000 and budgets["gps/Reacher-v0", "ppo"] == 300000
