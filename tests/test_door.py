@@ -13,6 +13,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from env_helpers import all_conditions as _conditions
 
 import envs  # noqa: F401  (registers gps/*)
 from envs.door.door import GRIP_SEED
@@ -31,8 +32,6 @@ def env():
     e.close()
 
 
-def _conditions(u):
-    return list(range(u.num_conditions)) + [f"test:{j}" for j in range(u.num_test_conditions)]
 
 
 def _grip_path(u, angles):

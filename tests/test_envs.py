@@ -11,6 +11,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import gymnasium as gym
 import numpy as np
 import pytest
+from env_helpers import all_conditions as _all_conditions
 from gymnasium.utils.env_checker import check_env
 
 from envs import ENV_IDS, AnalyticModelMixin
@@ -48,8 +49,6 @@ def _dims(u):
     return u.state_space.shape[0], u.action_space.shape[0]
 
 
-def _all_conditions(u):
-    return list(range(u.num_conditions)) + [f"test:{j}" for j in range(u.num_test_conditions)]
 
 
 def _random_actions(u, rng, shape):

@@ -12,6 +12,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from env_helpers import all_conditions as _conditions
 
 import envs  # noqa: F401  (registers the gps/* ids)
 from envs.hockey import hockey as H
@@ -27,8 +28,6 @@ def env():
     e.close()
 
 
-def _conditions(u):
-    return list(range(u.num_conditions)) + [f"test:{j}" for j in range(u.num_test_conditions)]
 
 
 def _episode(env, condition, actions, state=None, probe=None):

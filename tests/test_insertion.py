@@ -12,6 +12,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from env_helpers import all_conditions as _conditions
+from env_helpers import rest_episode as _rest_episode
 
 from envs.costs import ee_point_cost, point_penalty
 
@@ -32,21 +34,12 @@ def env(env_id):
     e.close()
 
 
-def _conditions(u):
-    return list(range(u.num_conditions)) + [f"test:{j}" for j in range(u.num_test_conditions)]
 
 
 def _surface_z(u):
     return u.hole_floor[2] + 0.1  # the table top / surface: 10 cm above the hole floor
 
 
-def _rest_episode(env, condition, x, steps=None):
-    """Start at state x and hold zero torque; return the last info."""
-    u = env.unwrapped
-    env.reset(options={"condition": condition, "state": x})
-    for _ in range(steps or u.horizon):
-        _, _, _, _, info = env.step(np.zeros(u.action_space.shape, dtype=np.float32))
-    return info
 
 
 # --------------------------------------------------------------------------------------------- model

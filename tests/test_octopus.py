@@ -12,6 +12,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from env_helpers import all_conditions as _conditions
 
 from envs.walker.demo import linearise
 
@@ -25,8 +26,6 @@ def env():
     e.close()
 
 
-def _conditions(u):
-    return list(range(u.num_conditions)) + [f"test:{j}" for j in range(u.num_test_conditions)]
 
 
 def _hold(env, condition, u_const, state=None):

@@ -13,6 +13,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from env_helpers import all_conditions as _conditions
+from env_helpers import rest_episode as _rest_episode
 
 import envs  # noqa: F401  (registers gps/*)
 from envs.plug.model import HOLE_DEPTH, PIN_LENGTH, PIN_RADIUS, PIN_SPACING, WALL_X
@@ -27,16 +29,8 @@ def env():
     e.close()
 
 
-def _conditions(u):
-    return list(range(u.num_conditions)) + [f"test:{j}" for j in range(u.num_test_conditions)]
 
 
-def _rest_episode(env, condition, x):
-    u = env.unwrapped
-    env.reset(options={"condition": condition, "state": x})
-    for _ in range(u.horizon):
-        _, _, _, _, info = env.step(np.zeros(u.action_space.shape, dtype=np.float32))
-    return info
 
 
 def _tips_rel(u, x):

@@ -12,6 +12,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from env_helpers import all_conditions as _conditions
+from env_helpers import rest_episode as _rest_episode
 
 import envs  # noqa: F401  (registers the ids)
 from envs.pusher.pusher import BLOCK_HALF, TEST_LAYOUTS, TRAIN_LAYOUTS
@@ -27,8 +29,6 @@ def env():
     e.close()
 
 
-def _conditions(u):
-    return list(range(u.num_conditions)) + [f"test:{j}" for j in range(u.num_test_conditions)]
 
 
 def _unit(angle):
@@ -42,13 +42,6 @@ def _contacts(u, qpos):
     return data.ncon
 
 
-def _rest_episode(env, condition, x):
-    """Start at state x and apply zero torque for a whole episode; return the last info."""
-    u = env.unwrapped
-    env.reset(options={"condition": condition, "state": x})
-    for _ in range(u.horizon):
-        _, _, _, _, info = env.step(np.zeros(4, dtype=np.float32))
-    return info
 
 
 def _solved_state(u, gap=0.0):

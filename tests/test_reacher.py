@@ -13,6 +13,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from env_helpers import all_conditions as _conditions
+from env_helpers import rest_episode as _rest_episode
 
 import envs  # noqa: F401  (registers the ids)
 from envs.reacher.reacher import TRAIN_TARGETS, random_targets, ring_targets
@@ -27,17 +29,8 @@ def env():
     e.close()
 
 
-def _conditions(u):
-    return list(range(u.num_conditions)) + [f"test:{j}" for j in range(u.num_test_conditions)]
 
 
-def _rest_episode(env, condition, x):
-    """Start at state x and apply zero torque for a whole episode; return the last info."""
-    u = env.unwrapped
-    env.reset(options={"condition": condition, "state": x})
-    for _ in range(u.horizon):
-        _, _, _, _, info = env.step(np.zeros(2, dtype=np.float32))
-    return info
 
 
 def _state_with_tip_at(u, point, elbow=1.0):
