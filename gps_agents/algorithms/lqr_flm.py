@@ -267,7 +267,7 @@ class LQRFLM(LocalControllerAlgorithm):
         M = self.task.num_conditions
         if self.priors is None:
             return [self._fit(m, samples) for m in range(M)]
-        with mixture_fitting():  # entered once here: it is not thread-safe
+        with mixture_fitting(limit_threads=False):  # once here (not thread-safe); _update already limits threads
             return condition_map(lambda m: self._fit(m, samples, in_context=True), M)
 
     def _fit(self, m: int, samples: TrajectorySamples, in_context: bool = False) -> LinearGaussianDynamics:

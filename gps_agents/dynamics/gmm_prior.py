@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 import warnings
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from typing import NamedTuple
 
 import numpy as np
@@ -28,7 +28,7 @@ def _gaussian_mixture(n_components: int, random_state: int | None, max_iter: int
 
 
 @contextmanager
-def mixture_fitting() -> Iterator[None]:
+def mixture_fitting(limit_threads: bool = True) -> Iterator[None]:
     """The context a :meth:`GMMPrior.update` runs in: one BLAS/OpenMP thread (on these small problems extra
     threads only contend, seen 60x slower on a busy 2-core machine with k-means) and scikit-learn's
     ``ConvergenceWarning`` silenced (a warm-started update stops after ``em_iterations`` on purpose).
@@ -36,10 +36,13 @@ def mixture_fitting() -> Iterator[None]:
     ``update`` enters it itself; a caller that updates several priors in threads enters it once around them
     and passes ``in_context=True``, because neither ``warnings.catch_warnings`` nor ``threadpool_limits`` is
     thread-safe (each saves and restores process-wide state).
+
+    :param limit_threads: limit BLAS/OpenMP to one thread here; ``False`` for a caller that already runs inside
+        ``threadpool_limits(1)`` (entering it scans the loaded libraries, about a millisecond each time).
     """
     from sklearn.exceptions import ConvergenceWarning  # imported here: scikit-learn takes seconds to import
 
-    with warnings.catch_warnings(), threadpool_limits(limits=1):
+    with warnings.catch_warnings(), threadpool_limits(limits=1) if limit_threads else nullcontext():
         warnings.simplefilter("ignore", ConvergenceWarning)
         yield
 
