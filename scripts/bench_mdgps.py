@@ -17,6 +17,8 @@ Report (``results/mdgps.md``, ``results/mdgps.png``), mean ± std over seeds:
 * the same to 50 % held-out success (a comparison where the threshold is not reached);
 * final held-out success: each seed's mean over its last 3 evaluations;
 * held-out success at the shortest budget among the variants run (the comparison at equal episodes).
+
+A hand-written section from a line starting with ``## Reading`` to the end of the file survives ``--report``.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
-from common import load_hyperparams
+from common import load_hyperparams, write_report
 
 import envs  # noqa: F401  (registers gps/*)
 from gps_agents import MDGPS
@@ -194,7 +196,7 @@ def report(env_id: str, threshold: float) -> None:
     OUT.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(ROOT / "results" / "mdgps.png", dpi=110)
     lines += ["", "![held-out success](mdgps.png)", ""]
-    (ROOT / "results" / "mdgps.md").write_text("\n".join(lines) + "\n")
+    write_report(ROOT / "results" / "mdgps.md", "\n".join(lines))
     print("\n".join(lines))
 
 

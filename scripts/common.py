@@ -273,3 +273,23 @@ def package_versions() -> dict[str, str]:
 def finite_or_none(value: float) -> float | None:
     """JSON has no NaN: report a missing number as ``null``."""
     return None if value is None or not math.isfinite(value) else float(value)
+
+
+#: the heading from which a generated report's hand-written part runs to the end of the file
+NOTES_HEADING = "## Reading"
+
+
+def write_report(path: str | Path, generated: str) -> None:
+    """Write a generated Markdown report, keeping the hand-written part of the file it replaces.
+
+    Everything from a line that starts with :data:`NOTES_HEADING` to the end of the old file is the reading a person
+    wrote under the tables; it is appended to ``generated`` unchanged, so regenerating the tables never loses it.
+    """
+    path = Path(path)
+    notes = ""
+    if path.exists():
+        old = path.read_text()
+        start = next((m.start() for m in re.finditer(rf"^{re.escape(NOTES_HEADING)}", old, re.M)), None)
+        if start is not None:
+            notes = old[start:]
+    path.write_text(generated.rstrip("\n") + "\n" + ("\n" + notes if notes else ""))

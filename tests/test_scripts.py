@@ -210,6 +210,19 @@ def test_pooled_totals_match_concatenated_episodes(scripts):
     assert total["success_rate"] == pytest.approx(success.mean())
 
 
+def test_regenerated_report_keeps_the_hand_written_reading(scripts, tmp_path):
+    write_report, heading = scripts["common"].write_report, scripts["common"].NOTES_HEADING
+    path = tmp_path / "report.md"
+    write_report(path, "# Tables\n\n| a |\n")
+    assert path.read_text() == "# Tables\n\n| a |\n"  # nothing to keep yet
+    notes = f"{heading}\n\n* what the numbers mean\n"
+    path.write_text(path.read_text() + "\n" + notes)
+    write_report(path, "# Tables\n\n| b |\n")
+    text = path.read_text()
+    assert "| a |" not in text and text.startswith("# Tables\n\n| b |\n")
+    assert text.endswith(notes) and text.count(heading) == 1
+
+
 def test_curves_on_different_grids_are_interpolated(scripts):
     a = (np.array([0.0, 10.0, 20.0]), np.array([0.0, 1.0, 2.0]))
     b = (np.array([5.0, 15.0, 25.0]), np.array([1.0, 1.0, 1.0]))
