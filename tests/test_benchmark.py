@@ -183,12 +183,32 @@ def test_default_grid_has_every_method_on_the_three_tasks():
 
     grid = load_grid(benchmark.DEFAULT_GRID)
     assert set(grid.envs) == {"gps/Insertion2D-v0", "gps/Reacher-v0", "gps/Pusher-v0"} and grid.seeds == [0, 1, 2]
-    methods = set(ALGOS) | {"trpo", "ddpg", "td3", "sac", "ppo"}  # every trajectory agent that exists, every baseline
+    # every trajectory agent that exists, every baseline, and PILQR-MDGPS (a variant of mdgps)
+    methods = set(ALGOS) | {"trpo", "ddpg", "td3", "sac", "ppo", "mdgps_pilqr"}
     assert set(grid.algos) == methods
     assert grid.known_model == ["ilqg"] and len(grid.runs) == 3 * len(methods) * 3
+    pilqr_mdgps = next(r for r in grid.runs if r.algo == "mdgps_pilqr" and r.env == "gps/Reacher-v0")
+    assert pilqr_mdgps.agent == "mdgps" and pilqr_mdgps.overrides["local"] == "pilqr"
+    assert pilqr_mdgps.budget == 100000 and pilqr_mdgps.family == "trajectory"
     budgets = {(r.env, r.algo): r.budget for r in grid.runs}
     assert budgets["gps/Pusher-v0", "lqr_flm"] == 40000  # its hyperparameter file's n_timesteps
     assert budgets["gps/Reacher-v0", "sac"] == 50000 and budgets["gps/Reacher-v0", "ppo"] == 300000
+
+
+def test_a_variant_runs_as_its_base_algo_with_its_own_settings(tmp_path):
+    grid = tmp_path / "grid.yml"
+    grid.write_text("seeds: [0]\nalgos: [lqr_flm_n2]\n"
+                    "variants: {lqr_flm_n2: {algo: lqr_flm, hyperparams: {num_samples: 2}}}\n"
+                    "envs: {gps/DoubleIntegrator-v0: {success_threshold: 1.0, budget: 1600, eval_freq: 800}}\n")
+    result = benchmark.main(["--grid", str(grid), "--out", str(tmp_path / "out"), "--no-progress", "--no-report"])
+    assert len(result["outcome"].written) == 1 and not result["outcome"].failed
+    folder = tmp_path / "out" / "benchmark" / ENV_DIR
+    meta = json.loads((folder / "lqr_flm_n2_seed0.json").read_text())
+    assert meta["algo"] == "lqr_flm_n2" and meta["agent"] == "lqr_flm" and meta["hyperparams"]["num_samples"] == 2
+    assert meta["num_timesteps"] == 1600  # 2 iterations of 2 samples x 4 conditions x 100 steps
+    with open(folder / "lqr_flm_n2_seed0.csv", newline="") as fh:
+        steps = sorted({int(r["env_steps"]) for r in csv.DictReader(fh)})
+    assert steps == [0, 800, 1600]
 
 
 def test_baselines_build_from_their_zoo_files():
@@ -228,6 +248,13 @@ def test_baselines_build_from_their_zoo_files():
      "envs: {gps/Reacher-v0: {success_threshold: 1, budget: 9, eval_freq: 9}}\n", "Did you mean 'learning_starts'"),
     ("seeds: [0]\nalgos: [lqr_flm]\nenvs: {gps/Reacher-v0: {success_threshold: 1, eval_freq: 9, "
      "hyperparams: {lqr_flm: {num_sample: 5}}}}\n", "Did you mean 'num_samples'"),
+    ("seeds: [0]\nalgos: [sac]\nvariants: {sac: {algo: td3}}\nenvs: {gps/Reacher-v0: {}}\n", "name of its own"),
+    ("seeds: [0]\nalgos: [v]\nvariants: {v: {hyperparams: {}}}\nenvs: {gps/Reacher-v0: {}}\n", "needs an 'algo'"),
+    ("seeds: [0]\nalgos: [v]\nvariants: {v: {algo: sca}}\nenvs: {gps/Reacher-v0: {}}\n", "Did you mean 'sac'"),
+    ("seeds: [0]\nalgos: [v]\nvariants: {v: {algo: sac, hyperparam: {}}}\nenvs: {gps/Reacher-v0: {}}\n",
+     "Did you mean 'hyperparams'"),
+    ("seeds: [0]\nalgos: [v]\nvariants: {v: {algo: lqr_flm, hyperparams: {num_sample: 2}}}\n"
+     "envs: {gps/Reacher-v0: {success_threshold: 1, eval_freq: 9}}\n", "Did you mean 'num_samples'"),
 ])
 def test_bad_grids_are_refused_with_a_hint(tmp_path, text, message):
     path = tmp_path / "grid.yml"

@@ -9,6 +9,9 @@ Top-level keys (see ``scripts/hyperparams/benchmark.yml``):
   ``eval_freq`` (env steps; an int, or a mapping from an algo name or a family, ``trajectory`` or
   ``baseline``, to an int), optional ``env_kwargs`` and ``hyperparams`` (algo -> overrides on this env).
 * ``hyperparams``: algo -> overrides on every env (an env's own entry wins).
+* ``variants``: name -> ``algo`` (a trajectory agent or baseline) and ``hyperparams``: a method of its own in the
+  grid, e.g. PILQR-MDGPS as ``mdgps`` with ``local: pilqr``. It is listed under ``algos`` by its name, reads its
+  base algo's hyperparameter file, and its ``hyperparams`` sit below the grid's and the env's overrides.
 
 A trajectory agent without a budget uses its hyperparameter file's ``n_timesteps``.
 """
@@ -26,7 +29,8 @@ from common import ScriptError, algos, check_env_id, env_folder_name, load_hyper
 from bench_grid.baselines import BASELINES, load_baseline_hyperparams
 
 ROOT = Path(__file__).resolve().parents[2]
-GRID_KEYS = {"seeds", "algos", "known_model", "envs", "hyperparams"}
+GRID_KEYS = {"seeds", "algos", "known_model", "envs", "hyperparams", "variants"}
+VARIANT_KEYS = {"algo", "hyperparams"}
 ENV_KEYS = {"success_threshold", "budget", "eval_freq", "env_kwargs", "hyperparams"}
 FAMILIES = ("trajectory", "baseline")
 
@@ -44,6 +48,12 @@ class RunSpec:
     grid_file: str
     overrides: dict[str, Any] = field(default_factory=dict, hash=False, compare=False)
     env_kwargs: dict[str, Any] = field(default_factory=dict, hash=False, compare=False)
+    base: str = ""  #: a variant's base algo ("" for a plain algo)
+
+    @property
+    def agent(self) -> str:
+        """The algo that is built and whose hyperparameter file is read (the base algo of a variant)."""
+        return self.base or self.algo
 
     @property
     def name(self) -> str:
@@ -84,13 +94,16 @@ def display_path(path: str | Path) -> str:
         return str(path)
 
 
-def family_of(algo: str) -> str:
-    """``trajectory`` for ``gps_agents.ALGOS``, ``baseline`` for ``BASELINES``; a clear error otherwise."""
+def family_of(algo: str, variants: dict[str, str] | None = None) -> str:
+    """``trajectory`` for ``gps_agents.ALGOS``, ``baseline`` for ``BASELINES``, a variant's base family for a
+    name in ``variants`` (name -> base algo); a clear error otherwise."""
     if algo in algos():
         return "trajectory"
     if algo in BASELINES:
         return "baseline"
-    known = sorted(algos()) + sorted(BASELINES)
+    if variants and algo in variants:
+        return family_of(variants[algo])
+    known = sorted(algos()) + sorted(BASELINES) + sorted(variants or {})
     close = difflib.get_close_matches(algo, known, n=2)
     hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
     raise ScriptError(f"Unknown algo {algo!r}.{hint} Trajectory agents: {', '.join(sorted(algos()))}; "
@@ -105,12 +118,12 @@ def _check_keys(table: dict, allowed: set[str], where: str) -> None:
             raise ScriptError(f"Unknown key {key!r} in {where}.{hint} Valid keys: {', '.join(sorted(allowed))}.")
 
 
-def _per_algo(value: Any, algo: str, family: str, what: str, where: str) -> int | None:
+def _per_algo(value: Any, algo: str, family: str, what: str, where: str, variants: dict[str, str]) -> int | None:
     """An int setting, either one for all algos or looked up by algo name, then by family."""
     if value is None:
         return None
     if isinstance(value, dict):
-        _check_keys(value, set(algos()) | set(BASELINES) | set(FAMILIES), f"{where} {what}")
+        _check_keys(value, set(algos()) | set(BASELINES) | set(variants) | set(FAMILIES), f"{where} {what}")
         value = value.get(algo, value.get(family))
         if value is None:
             return None
@@ -119,13 +132,13 @@ def _per_algo(value: Any, algo: str, family: str, what: str, where: str) -> int 
     return int(value)
 
 
-def _overrides(table: Any, algo: str, where: str) -> dict[str, Any]:
+def _overrides(table: Any, algo: str, where: str, variants: dict[str, str]) -> dict[str, Any]:
     if table is None:
         return {}
     if not isinstance(table, dict):
         raise ScriptError(f"{where}: hyperparams must map algo names to hyperparameter overrides.")
     for name in table:
-        family_of(name)
+        family_of(name, variants)
     entry = table.get(algo) or {}
     if not isinstance(entry, dict):
         raise ScriptError(f"{where}: hyperparams of {algo} must be a mapping.")
@@ -142,6 +155,27 @@ def _trajectory_settings(algo: str, env_id: str, overrides: dict[str, Any], env_
                           f"env from the grid's env_kwargs ({env_kwargs}) so all see the same task.")
     n = hyperparams.get("n_timesteps")
     return None if n is None else int(n)
+
+
+def _variants(table: Any, where: str) -> dict[str, dict[str, Any]]:
+    """The grid's ``variants``: name -> ``{"algo": base, "hyperparams": {...}}``, checked."""
+    if table is None:
+        return {}
+    if not isinstance(table, dict):
+        raise ScriptError(f"{where}: variants must map names to {{algo: ..., hyperparams: {{...}}}}.")
+    out = {}
+    for name, entry in table.items():
+        if name in algos() or name in BASELINES:
+            raise ScriptError(f"{where}: variant {name!r} has the name of an algo; give it a name of its own.")
+        if not isinstance(entry, dict) or "algo" not in entry:
+            raise ScriptError(f"{where}: variant {name!r} needs an 'algo' (its base) and optional 'hyperparams'.")
+        _check_keys(entry, VARIANT_KEYS, f"{where} variant {name!r}")
+        family_of(entry["algo"])
+        hyperparams = entry.get("hyperparams") or {}
+        if not isinstance(hyperparams, dict):
+            raise ScriptError(f"{where}: hyperparams of variant {name!r} must be a mapping.")
+        out[name] = {"algo": entry["algo"], "hyperparams": dict(hyperparams)}
+    return out
 
 
 def load_grid(path: str | Path) -> Grid:
@@ -166,11 +200,13 @@ def load_grid(path: str | Path) -> Grid:
     seeds = table["seeds"]
     if not isinstance(seeds, list) or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
         raise ScriptError(f"{path}: seeds must be a list of non-negative ints, got {seeds!r}.")
+    variant_settings = _variants(table.get("variants"), str(path))
+    variants = {name: v["algo"] for name, v in variant_settings.items()}
     algo_names = list(table["algos"])
-    families = {a: family_of(a) for a in algo_names}
+    families = {a: family_of(a, variants) for a in algo_names}
     known_model = list(table.get("known_model") or [])
     for algo in known_model:
-        family_of(algo)
+        family_of(algo, variants)
     if not isinstance(table["envs"], dict):
         raise ScriptError(f"{path}: envs must map env ids to their settings.")
     grid_file = display_path(path)
@@ -187,24 +223,25 @@ def load_grid(path: str | Path) -> Grid:
         env_kwargs = dict(settings.get("env_kwargs") or {})
         envs[env_id] = settings
         for algo in algo_names:
-            family = families[algo]
-            overrides = {**_overrides(table.get("hyperparams"), algo, str(path)),
-                         **_overrides(settings.get("hyperparams"), algo, where)}
+            family, agent = families[algo], variants.get(algo, algo)
+            overrides = {**(variant_settings[algo]["hyperparams"] if algo in variants else {}),
+                         **_overrides(table.get("hyperparams"), algo, str(path), variants),
+                         **_overrides(settings.get("hyperparams"), algo, where, variants)}
             if family == "trajectory":
-                fallback = _trajectory_settings(algo, env_id, overrides, env_kwargs)
+                fallback = _trajectory_settings(agent, env_id, overrides, env_kwargs)
             else:
-                load_baseline_hyperparams(algo, env_id, overrides)  # checks the keys now, not in a worker
+                load_baseline_hyperparams(agent, env_id, overrides)  # checks the keys now, not in a worker
                 fallback = None
-            budget = _per_algo(settings.get("budget"), algo, family, "budget", where) or fallback
+            budget = _per_algo(settings.get("budget"), algo, family, "budget", where, variants) or fallback
             if budget is None:
                 raise ScriptError(f"{where}: no budget for {algo} (give budget: {{{algo}: STEPS}} or {{{family}: STEPS}}).")
-            eval_freq = _per_algo(settings.get("eval_freq"), algo, family, "eval_freq", where)
+            eval_freq = _per_algo(settings.get("eval_freq"), algo, family, "eval_freq", where, variants)
             if eval_freq is None:
                 raise ScriptError(f"{where}: no eval_freq for {algo}.")
             for seed in seeds:
                 runs.append(RunSpec(algo=algo, env=env_id, seed=int(seed), family=family, budget=budget,
                                     eval_freq=eval_freq, grid_file=grid_file, overrides=overrides,
-                                    env_kwargs=env_kwargs))
+                                    env_kwargs=env_kwargs, base=variants.get(algo, "")))
     return Grid(path=path, seeds=list(seeds), algos=algo_names, families=families, known_model=known_model, envs=envs,
                 runs=runs)
 

@@ -154,15 +154,15 @@ def execute_run(spec: RunSpec, out: str | Path) -> RunResult:
         num_test = int(getattr(probe.unwrapped, "num_test_conditions", 0))
         probe.close()
         if spec.family == "trajectory":
-            hyperparams, source = load_hyperparams(spec.algo, spec.env, overrides=spec.overrides or None)
+            hyperparams, source = load_hyperparams(spec.agent, spec.env, overrides=spec.overrides or None)
             kwargs = {k: v for k, v in hyperparams.items() if k not in ("n_timesteps", "env_kwargs")}
             try:
-                model = algos()[spec.algo](env=make_env(), seed=spec.seed, **kwargs)
+                model = algos()[spec.agent](env=make_env(), seed=spec.seed, **kwargs)
             except (TypeError, ValueError) as err:
                 raise ScriptError(f"Cannot build {spec.algo} on {spec.env} with {kwargs} (from {source}): {err}") from err
             predictor = model
         else:
-            baseline = build_baseline(spec.algo, spec.env, make_env, spec.seed, spec.overrides)
+            baseline = build_baseline(spec.agent, spec.env, make_env, spec.seed, spec.overrides)
             model, predictor, hyperparams, source = (baseline.model, baseline.predictor, baseline.hyperparams,
                                                      baseline.source)
         evaluator = SplitEvaluator(predictor, make_env, num_conditions, num_test,
@@ -171,7 +171,8 @@ def execute_run(spec: RunSpec, out: str | Path) -> RunResult:
                                                               between_updates=spec.family == "trajectory"))
         model.get_env().close()
     meta = {
-        "command": spec.command(out), "algo": spec.algo, "env": spec.env, "seed": spec.seed, "family": spec.family,
+        "command": spec.command(out), "algo": spec.algo, "agent": spec.agent, "env": spec.env, "seed": spec.seed,
+        "family": spec.family,
         **fingerprint(spec), "hyperparams": hyperparams, "hyperparams_source": source.replace(f"{ROOT}{os.sep}", ""),
         "num_timesteps": int(model.num_timesteps), "model_steps": int(getattr(model, "model_steps", 0)),
         "conditions": {"train": num_conditions, "test": num_test}, "versions": package_versions(),

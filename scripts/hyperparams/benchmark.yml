@@ -3,7 +3,7 @@
 # trajectory agent's scripts/hyperparams/<algo>.yml (the env's entry, else `default`), each baseline's
 # scripts/hyperparams/baselines/<algo>.yml (the RL Zoo's tuned MuJoCo blocks).
 #
-# Budgets (env steps per run) are per family, sized so that the whole grid (99 runs) runs in about 4-4.5 h on
+# Budgets (env steps per run) are per family, sized so that the whole grid (108 runs) runs in about 4.5-5 h on
 # 2 quiet cores with --workers 2. Measured with 1 torch thread per run on this project's 2-core machine
 # (short runs, steps/s of training only; evaluation comes on top):
 #   SAC 83 / 56 / 74, TD3 78 / 78 / 72, DDPG 68 / 79 / 76 steps/s after learning_starts (Reacher / Insertion2D
@@ -11,14 +11,14 @@
 #   (load average 3.4) SAC fell to 34 steps/s: the estimate assumes the cores are free.
 # Estimated CPU time: DDPG/TD3/SAC 50k steps ~ 9 min a run (27 runs, 4.3 h), PPO/TRPO 300k steps ~ 3-8 min
 #   (18 runs, 1.5 h), the TVLG agents with their own budgets ~ 1-10 min (36 runs, ~1.8 h; ILQG's first
-#   iteration plans to convergence on the known model, 25-100 s), MDGPS and GPS ~ 2-6 min (18 runs, ~1.2 h,
-#   estimated from their smoke runs), i.e. ~8.8 h CPU, ~4.4 h wall with 2 workers.
+#   iteration plans to convergence on the known model, 25-100 s), MDGPS, PILQR-MDGPS and GPS ~ 1-6 min (27 runs,
+#   ~1.6 h; Insertion2D's took 50-60 s), i.e. ~9.2 h CPU, ~4.6 h wall with 2 workers.
 # One evaluation (all training + all test conditions, one deterministic episode each) takes ~0.6 s on
 #   Insertion2D (4 + 9) and Pusher (4 + 8), ~3.4 s on Reacher (8 + 300).
 #
 # Trajectory agents have no budget here: each runs its hyperparameter file's n_timesteps (ILQG 4000, LQR-FLM
-# 30000 / Pusher 40000, PILQR 160000, PI2 400000, MDGPS and GPS 40000, on Reacher 100000). They are evaluated
-# at every iteration (eval_freq below one iteration: LQR-FLM, MDGPS and GPS 2000 env steps, PILQR and PI2 8000,
+# 30000 / Pusher 40000, PILQR 160000, PI2 400000, MDGPS, PILQR-MDGPS and GPS 40000, on Reacher 100000). They are evaluated
+# at every iteration (eval_freq below one iteration: LQR-FLM, MDGPS, PILQR-MDGPS and GPS 2000 env steps, PILQR and PI2 8000,
 # ILQG 400); the baselines every 2500 (off-policy) or
 # 10000 (on-policy) env steps. Steps to the threshold are known to that resolution (the first evaluation
 # at or above it).
@@ -30,6 +30,7 @@ algos:
   - pilqr
   - pi2
   - mdgps         # the neural-network policies (LQR-FLM local updates by default), evaluated through the network
+  - mdgps_pilqr   # PILQR-MDGPS (the variant below): the method of the PILQR paper's reacher comparison
   - gps
   - trpo
   - ddpg
@@ -37,6 +38,14 @@ algos:
   - sac
   - ppo
 known_model: [ilqg]
+
+# PILQR-MDGPS with the settings that did best on Reacher in results/mdgps.md (pilqr_n5: LQR-FLM-MDGPS's 5 smoothed
+# samples and constant step; with the original's 20 samples and res_percent rule it never reached 90 % held-out in
+# 600 episodes per condition). It reads mdgps.yml; env_kwargs {} keeps every env's default task for it too.
+variants:
+  mdgps_pilqr:
+    algo: mdgps
+    hyperparams: {local: pilqr, num_samples: 5, step_rule: const, smooth_noise: true, env_kwargs: {}}
 
 envs:
   gps/Insertion2D-v0:
@@ -52,7 +61,7 @@ envs:
     eval_freq: *eval_freq
     # the 8 default targets for every method (mdgps.yml's entry trains on 32 for the held-out experiment of
     # issue 6): 50 iterations of 5 samples x 8 targets x 50 steps
-    hyperparams: {mdgps: {env_kwargs: {}, n_timesteps: 100000}}
+    hyperparams: {mdgps: {env_kwargs: {}, n_timesteps: 100000}, mdgps_pilqr: {n_timesteps: 100000}}
   gps/Pusher-v0:
     success_threshold: 0.75     # 3 of the 4 layouts: open-loop ILQG pushes 3 / 4, PILQR ends at 0.77 ± 0.25
     budget: *budget
