@@ -32,6 +32,16 @@ def test_weights_reach_the_kl_threshold_they_were_solved_for(kl_threshold):
         assert dual(eta[t], t) <= min(dual(eta[t] * 1.01, t), dual(eta[t] * 0.99, t)) + 1e-12
 
 
+def test_a_cost_spread_beyond_the_temperature_bound_still_meets_the_threshold():
+    # cost-to-go spreads of 1e15-1e18 (a residual replay that diverged through the fitted model): with the bound
+    # fixed at 1e12 every admissible η put all weight on the cheapest sample, KL = log N, and zeroed Σ
+    S = np.array([0.0, 1.0, 2.0, 3.0, 4.0])[:, None] * np.array([1e15, 1e18, 1.0])
+    eta = pi2_temperature(S, kl_threshold=0.5, max_temperature=1e12)
+    weights = pi2_weights(S, eta)
+    np.testing.assert_allclose(kl_to_uniform(weights), 0.5, rtol=1e-6)
+    assert weights.max() < 0.9
+
+
 def test_an_unreachable_threshold_returns_the_smallest_temperature():
     S = np.random.default_rng(1).normal(size=(8, 5))
     eta = pi2_temperature(S, kl_threshold=np.log(8) + 1.0, min_temperature=1e-3)
