@@ -42,6 +42,19 @@ def test_a_cost_spread_beyond_the_temperature_bound_still_meets_the_threshold():
     assert weights.max() < 0.9
 
 
+def test_weights_on_one_sample_keep_the_covariance_scale():
+    rng = np.random.default_rng(3)
+    prev = LinearGaussianController.constant(T=6, dX=2, dU=2, variance=0.5)
+    actions = rng.normal(size=(5, 6, 2))
+    one_hot = np.zeros((5, 6))
+    one_hot[2] = 1.0
+    new = weighted_controller(prev, actions, one_hot, covariance_damping=2.0)
+    np.testing.assert_allclose(new.k, actions[2])
+    np.testing.assert_allclose(new.cov, prev.cov)  # no spread is measured on one sample: Σ is kept, not zeroed
+    spread = weighted_controller(prev, actions, np.full((5, 6), 0.2), covariance_damping=2.0)
+    assert not np.allclose(spread.cov, prev.cov)  # with spread weights it is rescaled as before
+
+
 def test_an_unreachable_threshold_returns_the_smallest_temperature():
     S = np.random.default_rng(1).normal(size=(8, 5))
     eta = pi2_temperature(S, kl_threshold=np.log(8) + 1.0, min_temperature=1e-3)

@@ -72,11 +72,16 @@ def test_uniform_weights_return_the_lqr_controller_exactly():
     np.testing.assert_allclose(new.k, anchor[0].k, atol=1e-12)
     np.testing.assert_allclose(new.cov, anchor[0].cov, rtol=1e-12)
     peaked = np.zeros((7, 40))
-    peaked[0] = 1.0  # all weight on sample 0: the mean moves to its noise, the spread collapses
+    peaked[0] = 1.0  # all weight on sample 0: the mean moves to its noise; one sample has no spread to measure,
     moved = noise_weighted_controller(anchor[0], noise, peaked, covariance_damping=2.0)
     expected = anchor[0].k + np.einsum("tij,tj->ti", anchor[0].chol, noise[0] - noise.mean(0))
     np.testing.assert_allclose(moved.k, expected, atol=1e-12)
-    assert np.all(np.trace(moved.cov, axis1=-2, axis2=-1) < 1e-3 * np.trace(anchor[0].cov, axis1=-2, axis2=-1))
+    np.testing.assert_allclose(moved.cov, anchor[0].cov, rtol=1e-12)  # so Σ keeps its scale (it used to become 0)
+    close = np.zeros((7, 40))
+    close[:2] = 0.5  # two samples: their spread is measured, and it is smaller than all seven's
+    narrowed = noise_weighted_controller(anchor[0], noise, close, covariance_damping=2.0)
+    shrink = np.trace(narrowed.cov, axis1=-2, axis2=-1) / np.trace(anchor[0].cov, axis1=-2, axis2=-1)
+    assert np.all(shrink > 0) and np.median(shrink) < 0.9
 
 
 LINEAR_QUADRATIC = {"num_samples": 10, "dynamics_prior": None, "dynamics_regularization": 1e-12, "init_var": 0.05,

@@ -62,6 +62,14 @@ def pi2_temperature(S: np.ndarray, kl_threshold: float, min_temperature: float =
     return np.exp(hi)  # the end whose KL is at most the threshold
 
 
+def spread_is_measured(weights: np.ndarray) -> np.ndarray:
+    """``(T,)``: where the weights ``(N, T)`` rest on more than one sample, so that their weighted spread measures
+    something. On one sample (1 − Σ_i p_i² below 1e-9) the spread is zero by construction, not by evidence; the
+    damped covariance then keeps its scale (m = 1) instead of being multiplied by ~1e-150 (PILQR-MDGPS on Reacher,
+    5 samples: eigenvalues of 1e-60 and, an iteration later, no positive-definite LQR step)."""
+    return 1.0 - np.einsum("nt,nt->t", weights, weights) > 1e-9
+
+
 def weighted_controller(prev: LinearGaussianController, actions: np.ndarray, weights: np.ndarray,
                         covariance_damping: float, reference_cov: np.ndarray | None = None) -> LinearGaussianController:
     """K kept from ``prev``; k_t and Σ_t from the weighted moments of ``actions`` (the feedforward parts).
@@ -69,7 +77,8 @@ def weighted_controller(prev: LinearGaussianController, actions: np.ndarray, wei
     :param prev: the controller whose gains (and covariance shape, when damped) are kept, ``(T, ...)``.
     :param actions: feedforward samples ũ_{i,t} ``(N, T, dU)``.
     :param weights: ``(N, T)``.
-    :param covariance_damping: d > 0: Σ_t = m^{1/d} Σ_ref with m = tr(Σ_ref⁻¹ Σ̂_t)/dU; d ≤ 0: Σ_t = Σ̂_t.
+    :param covariance_damping: d > 0: Σ_t = m^{1/d} Σ_ref with m = tr(Σ_ref⁻¹ Σ̂_t)/dU (1 where
+        :func:`spread_is_measured` is false); d ≤ 0: Σ_t = Σ̂_t.
     :param reference_cov: Σ_ref (default ``prev.cov``).
     """
     k = np.einsum("nt,nti->ti", weights, actions)
@@ -78,7 +87,8 @@ def weighted_controller(prev: LinearGaussianController, actions: np.ndarray, wei
     ref = prev.cov if reference_cov is None else reference_cov
     if covariance_damping > 0:
         m = np.einsum("tij,tji->t", np.linalg.inv(ref), cov_hat) / prev.dU
-        cov = np.maximum(m, 1e-12)[:, None, None] ** (1.0 / covariance_damping) * ref
+        m = np.where(spread_is_measured(weights), np.maximum(m, 1e-12), 1.0)
+        cov = m[:, None, None] ** (1.0 / covariance_damping) * ref
     else:
         cov = cov_hat + 1e-8 * np.eye(prev.dU)
     return LinearGaussianController.from_covariance(prev.K.copy(), k, cov)
@@ -99,7 +109,8 @@ def noise_weighted_controller(lqr: LinearGaussianController, noise: np.ndarray, 
     :param lqr: the controller of the LQR step ``(T, ...)``.
     :param noise: the recorded standard-normal noise ``(N, T, dU)``.
     :param weights: PI2 weights ``(N, T)``.
-    :param covariance_damping: d > 0 as above; d ≤ 0 takes Σ_t = L_t Ĉ_t L_tᵀ with Ĉ_t the weighted covariance of ε.
+    :param covariance_damping: d > 0 as above (m_t = 1 where :func:`spread_is_measured` is false); d ≤ 0 takes
+        Σ_t = L_t Ĉ_t L_tᵀ with Ĉ_t the weighted covariance of ε.
     """
     centred = noise - noise.mean(axis=0)
     shift = np.einsum("nt,nti->ti", weights, centred)
@@ -108,7 +119,7 @@ def noise_weighted_controller(lqr: LinearGaussianController, noise: np.ndarray, 
     if covariance_damping > 0:
         weighted = np.einsum("nt,nti,nti->t", weights, spread, spread)
         uniform = np.einsum("nti,nti->t", centred, centred) / noise.shape[0]
-        m = np.maximum(weighted, 1e-300) / np.maximum(uniform, 1e-300)
+        m = np.where(spread_is_measured(weights), np.maximum(weighted, 1e-300) / np.maximum(uniform, 1e-300), 1.0)
         cov = m[:, None, None] ** (1.0 / covariance_damping) * lqr.cov
     else:
         c_hat = np.einsum("nt,nti,ntj->tij", weights, spread, spread)
