@@ -192,6 +192,7 @@ def test_default_grid_has_every_method_on_the_three_tasks():
     assert pilqr_mdgps.budget == 100000 and pilqr_mdgps.family == "trajectory"
     budgets = {(r.env, r.algo): r.budget for r in grid.runs}
     assert budgets["gps/Pusher-v0", "lqr_flm"] == 40000  # its hyperparameter file's n_timesteps
+    assert budgets["gps/Reacher-v0", "lqr_flm"] == 100000
     assert budgets["gps/Reacher-v0", "sac"] == 50000 and budgets["gps/Reacher-v0", "ppo"] == 300000
 
 

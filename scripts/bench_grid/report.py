@@ -189,7 +189,8 @@ def markdown(grid: Grid, table: dict[str, list[MethodSummary]], baselines: list[
              "",
              "The PILQR paper (Chebotar et al. 2017) reports PILQR-MDGPS needing 25× fewer samples than DDPG and "
              "150× fewer than TRPO on its reacher; the ratios below are ours, measured on these tasks, whatever "
-             "they are (PILQR here trains per-condition TVLG controllers, not the MDGPS neural-network policy).",
+             "they are. PILQR-MDGPS is the row `mdgps_pilqr` (a neural-network policy, evaluated through the "
+             "network, as `mdgps` and `gps`); `pilqr` trains per-condition TVLG controllers.",
              ""]
     for env, rows in table.items():
         threshold = grid.threshold(env)

@@ -17,9 +17,9 @@
 #   Insertion2D (4 + 9) and Pusher (4 + 8), ~3.4 s on Reacher (8 + 300).
 #
 # Trajectory agents have no budget here: each runs its hyperparameter file's n_timesteps (ILQG 4000, LQR-FLM
-# 30000 / Pusher 40000, PILQR 160000, PI2 400000, MDGPS, PILQR-MDGPS and GPS 40000, on Reacher 100000). They are evaluated
-# at every iteration (eval_freq below one iteration: LQR-FLM, MDGPS, PILQR-MDGPS and GPS 2000 env steps, PILQR and PI2 8000,
-# ILQG 400); the baselines every 2500 (off-policy) or
+# 30000 / Pusher 40000 / Reacher 100000, PILQR 160000, PI2 400000, MDGPS, PILQR-MDGPS and GPS 40000, on Reacher
+# 100000). They are evaluated at every iteration (eval_freq below one iteration: LQR-FLM, MDGPS, PILQR-MDGPS and
+# GPS 2000 env steps, PILQR and PI2 8000, ILQG 400); the baselines every 2500 (off-policy) or
 # 10000 (on-policy) env steps. Steps to the threshold are known to that resolution (the first evaluation
 # at or above it).
 

@@ -26,6 +26,12 @@ gps/Insertion3D-v0:
   <<: *lqr-flm-defaults
   n_timesteps: 40000          # 20 iterations
 
+# 8 targets, T = 50: 50 iterations of 5 samples x 8 x 50 (MDGPS's Reacher budget). With the default 30000 steps
+# (15 iterations) no seed of the benchmark grid had all 8 targets (final success 0.21 +- 0.21).
+gps/Reacher-v0:
+  <<: *lqr-flm-defaults
+  n_timesteps: 100000
+
 # Linear system: a few iterations suffice.
 gps/DoubleIntegrator-v0:
   <<: *lqr-flm-defaults
