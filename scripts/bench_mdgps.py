@@ -3,13 +3,15 @@
     python scripts/bench_mdgps.py --variants pilqr lqr_flm pi2 --seeds 0 1 2
     python scripts/bench_mdgps.py --report      # table and figure from the runs on disk
 
-Each variant is ``MDGPS(local=<variant>)`` with the env's entry of ``scripts/hyperparams/mdgps.yml`` (its
-``env_kwargs`` too), the local update's own defaults otherwise; PILQR-MDGPS uses its own step rule
-(``res_percent``), the others the entry's. The budget is ``--episodes`` per training condition. Every
-``--eval-every`` episodes per condition the *deterministic network* (``predict``, the mean action) is evaluated
-on the training conditions and on the env's held-out test conditions (Reacher: 300 random targets), one episode
-each, not counted as training. One CSV per (env, variant, seed) under ``results/mdgps/<env>/``, rewritten after
-every evaluation; a finished run is skipped and an unfinished one is rerun from the start.
+Each variant is ``MDGPS`` with the env's entry of ``scripts/hyperparams/mdgps.yml`` (its ``env_kwargs`` too)
+updated by ``VARIANTS[<variant>]`` (below: the local update and its settings), the local update's own
+defaults otherwise: ``pilqr`` is PILQR-MDGPS with its own step rule (``res_percent``) and 20 samples,
+``pilqr_n5`` PILQR-MDGPS with LQR-FLM-MDGPS's 5 smoothed samples and constant step. The budget is
+``--episodes`` per training condition. Every ``--eval-every`` episodes per condition the *deterministic network*
+(``predict``, the mean action) is evaluated on the training conditions and on the env's held-out test
+conditions (Reacher: 300 random targets), one episode each, not counted as training. One CSV per (env, variant,
+seed) under ``results/mdgps/<env>/``, rewritten after every evaluation; a finished run is skipped and an
+unfinished one is rerun from the start.
 
 Report (``results/mdgps.md``, ``results/mdgps.png``), mean ± std over seeds:
 * episodes per condition to the threshold (``--threshold``, 0.9): per seed, the first evaluation whose held-out
@@ -40,8 +42,14 @@ from gps_agents.evaluation import evaluate_conditions
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "results" / "mdgps"
-VARIANTS = ("pilqr", "lqr_flm", "pi2")
-OVERRIDES = {"pilqr": {"step_rule": "res_percent"}}  #: PILQR-MDGPS's own step rule (the original's)
+#: each variant's MDGPS arguments over the env's entry: PILQR-MDGPS with its own step rule (the original's) and its
+#: 20 samples, and with LQR-FLM-MDGPS's 5 smoothed samples and constant step (the same episodes per iteration)
+VARIANTS = {
+    "pilqr": {"local": "pilqr", "step_rule": "res_percent"},
+    "lqr_flm": {"local": "lqr_flm"},
+    "pi2": {"local": "pi2"},
+    "pilqr_n5": {"local": "pilqr", "num_samples": 5, "step_rule": "const", "smooth_noise": True},
+}
 FIELDS = ["iteration", "episodes_per_condition", "env_steps", "heldout_success", "heldout_cost", "train_success",
           "train_cost", "sample_success", "policy_kl", "kl", "step_mult", "wall_s"]
 FINAL_WINDOW = 3
@@ -69,7 +77,7 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
     hyperparams, source = load_hyperparams("mdgps", env_id)
     hyperparams.pop("n_timesteps")
     env_kwargs = hyperparams.pop("env_kwargs", None) or {}
-    hyperparams.update({"local": variant, **OVERRIDES.get(variant, {})})
+    hyperparams.update(VARIANTS[variant])
 
     def make_env():
         return gym.make(env_id, **env_kwargs)
