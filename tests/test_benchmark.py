@@ -189,7 +189,7 @@ def test_default_grid_has_every_method_on_the_three_tasks():
     assert grid.known_model == ["ilqg"] and len(grid.runs) == 3 * len(methods) * 3
     pilqr_mdgps = next(r for r in grid.runs if r.algo == "mdgps_pilqr" and r.env == "gps/Reacher-v0")
     assert pilqr_mdgps.agent == "mdgps" and pilqr_mdgps.overrides["local"] == "pilqr"
-    assert pilqr_mdgps.budget == 100000 and pilqr_mdgps.family == "trajectory"
+    assert pilqr_mdgps.budget == 160000 and pilqr_mdgps.family == "trajectory"
     budgets = {(r.env, r.algo): r.budget for r in grid.runs}
     assert budgets["gps/Pusher-v0", "lqr_flm"] == 40000  # its hyperparameter file's n_timesteps
     assert budgets["gps/Reacher-v0", "lqr_flm"] == 100000

@@ -17,9 +17,9 @@
 #   Insertion2D (4 + 9) and Pusher (4 + 8), ~3.4 s on Reacher (8 + 300).
 #
 # Trajectory agents have no budget here: each runs its hyperparameter file's n_timesteps (ILQG 4000, LQR-FLM
-# 30000 / Pusher 40000 / Reacher 100000, PILQR 160000, PI2 400000, MDGPS, PILQR-MDGPS and GPS 40000, on Reacher
-# 100000). They are evaluated at every iteration (eval_freq below one iteration: LQR-FLM, MDGPS, PILQR-MDGPS and
-# GPS 2000 env steps, PILQR and PI2 8000, ILQG 400); the baselines every 2500 (off-policy) or
+# 30000 / Pusher 40000 / Reacher 100000, PILQR and PILQR-MDGPS 160000, PI2 400000, MDGPS and GPS 40000, on Reacher
+# 100000). They are evaluated at every iteration (eval_freq below one iteration: LQR-FLM, MDGPS and GPS 2000 env
+# steps, PILQR, PILQR-MDGPS and PI2 8000, ILQG 400); the baselines every 2500 (off-policy) or
 # 10000 (on-policy) env steps. Steps to the threshold are known to that resolution (the first evaluation
 # at or above it).
 
@@ -39,13 +39,14 @@ algos:
   - ppo
 known_model: [ilqg]
 
-# PILQR-MDGPS with the settings that did best on Reacher in results/mdgps.md (pilqr_n5: LQR-FLM-MDGPS's 5 smoothed
-# samples and constant step; with the original's 20 samples and res_percent rule it never reached 90 % held-out in
-# 600 episodes per condition). It reads mdgps.yml; env_kwargs {} keeps every env's default task for it too.
+# PILQR-MDGPS with the original's settings (ALG_MDGPS_PILQR: 20 samples, kl_step 0.4 -> 0.2, the res_percent rule)
+# at PILQR's budgets (20 iterations). Not the 5-sample variant that did best on 32-target Reacher in
+# results/mdgps.md: its PI2 covariance collapses from sampling noise and one of its three seeds stopped with a PD
+# failure at iteration 31. It reads mdgps.yml; env_kwargs {} keeps every env's default task for it too.
 variants:
   mdgps_pilqr:
     algo: mdgps
-    hyperparams: {local: pilqr, num_samples: 5, step_rule: const, smooth_noise: true, env_kwargs: {}}
+    hyperparams: {local: pilqr, step_rule: res_percent, env_kwargs: {}, n_timesteps: 160000}
 
 envs:
   gps/Insertion2D-v0:
@@ -61,7 +62,7 @@ envs:
     eval_freq: *eval_freq
     # the 8 default targets for every method (mdgps.yml's entry trains on 32 for the held-out experiment of
     # issue 6): 50 iterations of 5 samples x 8 targets x 50 steps
-    hyperparams: {mdgps: {env_kwargs: {}, n_timesteps: 100000}, mdgps_pilqr: {n_timesteps: 100000}}
+    hyperparams: {mdgps: {env_kwargs: {}, n_timesteps: 100000}}
   gps/Pusher-v0:
     success_threshold: 0.75     # 3 of the 4 layouts: open-loop ILQG pushes 3 / 4, PILQR ends at 0.77 ± 0.25
     budget: *budget
