@@ -83,7 +83,10 @@ class MDGPS(LQRFLM):
         ``batch_size``, ``learning_rate``, ``weight_decay``, ``init_var``, …) go in ``policy_kwargs``.
     :param env: a ``gps/*`` env; its observation (e.g. ``observation="blind"``) is what the network sees.
     :param local: the C-step: ``"lqr_flm"``, ``"pi2"`` or ``"pilqr"``.
-    :param num_samples: episodes per condition per iteration (default 5 for ``lqr_flm``, 20 otherwise).
+    :param num_samples: episodes per condition per iteration (default 5 for ``lqr_flm``, 20 otherwise). ``pi2`` and
+        ``pilqr`` need many: PI2's damped covariance shrinks by sampling noise alone, by about 0.95 per iteration
+        with 20 samples but 0.75 with 5, and with 5 one Reacher seed collapsed to eigenvalues of 1e-11 and lost
+        positive-definiteness at iteration 31 (results/mdgps.md).
     :param kl_step: KL bound per time step before the multiplier: ε = Σ_t kl_step_t · step_mult (``pilqr``: one
         bound per step); a scalar, a ``(start, end)`` pair or T values. Default 0.2 (``lqr_flm``), (0.4, 0.2)
         (``pilqr``), 1.0 (``pi2``, as its PI2 threshold).

@@ -67,7 +67,8 @@ class PILQR(LQRFLM):
 
     :param policy: ``"TVLGPolicy"``.
     :param env: a ``gps/*`` env (its ``cost(X, U)`` gives the cost derivatives).
-    :param num_samples: episodes per condition per iteration (the original's PILQR configs used 20).
+    :param num_samples: episodes per condition per iteration (the original's PILQR configs used 20; with few, PI2's
+        damped covariance shrinks fast by sampling noise alone, see :class:`~gps_agents.MDGPS`).
     :param kl_step: the per-step KL bound before the multiplier: scalar, ``(start, end)`` or T values (the
         original's linspace(0.4, 0.2, 100) is the default pair).
     :param min_step_mult: lower bound of step_mult_t (schedule as ``kl_step``).
