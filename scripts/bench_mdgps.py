@@ -6,16 +6,18 @@
 Each variant is ``MDGPS`` with the env's entry of ``scripts/hyperparams/mdgps.yml`` (its ``env_kwargs`` too)
 updated by ``VARIANTS[<variant>]`` (below: the local update and its settings), the local update's own
 defaults otherwise: ``pilqr`` is PILQR-MDGPS with its own step rule (``res_percent``) and 20 samples,
-``pilqr_n5`` PILQR-MDGPS with LQR-FLM-MDGPS's 5 smoothed samples and constant step. The budget is
+``pilqr_n5`` PILQR-MDGPS with LQR-FLM-MDGPS's 5 smoothed samples and constant step; ``gps`` and ``gps_net40`` are
+``GPS`` with its entry of ``scripts/hyperparams/gps.yml`` (the latter with one hidden layer of 40). The budget is
 ``--episodes`` per training condition. Every ``--eval-every`` episodes per condition the *deterministic network*
 (``predict``, the mean action) is evaluated on the training conditions and on the env's held-out test
-conditions (Reacher: 300 random targets), one episode each, not counted as training. One CSV per (env, variant,
-seed) under ``results/mdgps/<env>/``, rewritten after every evaluation; a finished run is skipped and an
-unfinished one is rerun from the start.
+conditions (Reacher: 300 random targets; blind Insertion2D: the 5 inside the training square), one episode
+each, not counted as training. One CSV per (env, variant, seed) under ``results/mdgps/<env>/``, rewritten after
+every evaluation; a finished run is skipped and an unfinished one is rerun from the start.
 
-Report (``results/mdgps.md``, ``results/mdgps.png``), mean ± std over seeds:
-* episodes per condition to the threshold (``--threshold``, 0.9): per seed, the first evaluation whose held-out
-  success is at or above it (runs that never get there are listed as such);
+Report (``results/mdgps.md`` and ``.png`` for Reacher, ``results/mdgps_<env>.md`` and ``.png`` otherwise), mean ± std
+over seeds:
+* episodes per condition to the threshold (``--threshold``: 0.9, on Insertion2D 0.8): per seed, the first
+  evaluation whose held-out success is at or above it (runs that never get there are listed as such);
 * the same to 50 % held-out success (a comparison where the threshold is not reached);
 * final held-out success: each seed's mean over its last 3 evaluations;
 * held-out success at the shortest budget among the variants run (the comparison at equal episodes).
@@ -37,7 +39,7 @@ import torch as th
 from common import load_hyperparams, write_report
 
 import envs  # noqa: F401  (registers gps/*)
-from gps_agents import MDGPS
+from gps_agents import GPS, MDGPS
 from gps_agents.evaluation import evaluate_conditions
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -49,7 +51,18 @@ VARIANTS = {
     "lqr_flm": {"local": "lqr_flm"},
     "pi2": {"local": "pi2"},
     "pilqr_n5": {"local": "pilqr", "num_samples": 5, "step_rule": "const", "smooth_noise": True},
+    # GPS (Levine & Abbeel 2014) from scripts/hyperparams/gps.yml: as the env entry, and with GPS 2014's small
+    # network (one hidden layer of 40), which did best on blind Insertion2D in exploratory runs
+    "gps": {"algo": "gps"},
+    "gps_net40": {"algo": "gps", "policy_kwargs": {"net_arch": [40]}},
 }
+#: the held-out conditions scored, where not all: blind Insertion2D's target is the positions inside the training
+#: square (test:0-4, the centre and the edge midpoints; test:5-8 lie beyond it)
+HELD_OUT = {"gps/Insertion2D-v0": [0, 1, 2, 3, 4]}
+#: the report's file name per env (others: mdgps_<env>.md and .png)
+REPORTS = {"gps/Reacher-v0": "mdgps"}
+#: the held-out success of episodes-to-threshold per env (the issue's targets; others 0.9)
+THRESHOLDS = {"gps/Insertion2D-v0": 0.8}
 FIELDS = ["iteration", "episodes_per_condition", "env_steps", "heldout_success", "heldout_cost", "train_success",
           "train_cost", "sample_success", "policy_kl", "kl", "step_mult", "wall_s"]
 FINAL_WINDOW = 3
@@ -74,20 +87,24 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
         print(f"skip {path.relative_to(ROOT)} (done)")
         return path
     th.set_num_threads(1)
-    hyperparams, source = load_hyperparams("mdgps", env_id)
+    settings = dict(VARIANTS[variant])
+    algo = settings.pop("algo", "mdgps")
+    hyperparams, source = load_hyperparams(algo, env_id)
     hyperparams.pop("n_timesteps")
     env_kwargs = hyperparams.pop("env_kwargs", None) or {}
-    hyperparams.update(VARIANTS[variant])
+    if "policy_kwargs" in settings:
+        settings["policy_kwargs"] = {**hyperparams.get("policy_kwargs", {}), **settings["policy_kwargs"]}
+    hyperparams.update(settings)
 
     def make_env():
         return gym.make(env_id, **env_kwargs)
 
-    agent = MDGPS(env=make_env(), seed=seed, **hyperparams)
+    agent = {"mdgps": MDGPS, "gps": GPS}[algo](env=make_env(), seed=seed, **hyperparams)
     from stable_baselines3.common.logger import configure
 
     agent.set_logger(configure(None, []))
     M, N, T = agent.task.num_conditions, agent.num_samples, agent.task.horizon
-    test = [f"test:{j}" for j in range(make_env().unwrapped.num_test_conditions)]
+    test = [f"test:{j}" for j in HELD_OUT.get(env_id, range(make_env().unwrapped.num_test_conditions))]
     iterations = max(1, episodes // N)
     every = max(1, eval_every // N)
     print(f"{env_id} {variant} seed {seed}: {iterations} iterations of {N} samples x {M} conditions ({source})",
@@ -148,8 +165,11 @@ def report(env_id: str, threshold: float) -> None:
     runs = {v: load_runs(env_id, v) for v in VARIANTS}
     hyperparams, _ = load_hyperparams("mdgps", env_id)
     env = gym.make(env_id, **(hyperparams.get("env_kwargs") or {})).unwrapped
-    M, n_test = env.num_conditions, env.num_test_conditions
-    lines = [f"# MDGPS on {env_id}: LQR-FLM, PI2 and PILQR local updates", "",
+    held_out = list(HELD_OUT.get(env_id, range(env.num_test_conditions)))
+    M, n_test = env.num_conditions, len(held_out)
+    scored = "" if n_test == env.num_test_conditions else f" (test:{held_out[0]}–{held_out[-1]} of {env.num_test_conditions})"
+    name = REPORTS.get(env_id, f"mdgps_{env_id.split('/')[-1]}")
+    lines = [f"# Neural-network policies on {env_id}: MDGPS (LQR-FLM, PI2, PILQR local updates) and GPS", "",
              "Made by `scripts/bench_mdgps.py` (its docstring has the method); commands:", "", "```"]
     for v in VARIANTS:
         if runs[v]:
@@ -158,7 +178,7 @@ def report(env_id: str, threshold: float) -> None:
             lines.append(f"MUJOCO_GL=egl .venv/bin/python scripts/bench_mdgps.py --env {env_id} --variants {v} "
                          f"--seeds {seeds} --episodes {episodes}")
     lines += [f"MUJOCO_GL=egl .venv/bin/python scripts/bench_mdgps.py --env {env_id} --report", "```", "",
-              f"Env kwargs {hyperparams.get('env_kwargs') or {}}: {M} training conditions, {n_test} held-out ones. "
+              f"Env kwargs {hyperparams.get('env_kwargs') or {}}: {M} training conditions, {n_test} held-out ones{scored}. "
               f"*held-out success*: share of the {n_test} held-out conditions on which the deterministic network "
               f"succeeds (Reacher: fingertip within 0.02 m of the target at the last step). Episodes are per "
               f"training condition (× {M} for the total). Mean ± std over seeds.", "",
@@ -173,7 +193,6 @@ def report(env_id: str, threshold: float) -> None:
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for v in VARIANTS:
         if not runs[v]:
-            lines.append(f"| {v} | 0 | not run | — | — | — | — | — | — |")
             continue
         reach = {s: episodes_to(rows, threshold) for s, rows in runs[v].items()}
         finite = [e for e in reach.values() if np.isfinite(e)]
@@ -202,9 +221,9 @@ def report(env_id: str, threshold: float) -> None:
     ax.legend()
     fig.tight_layout()
     OUT.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(ROOT / "results" / "mdgps.png", dpi=110)
-    lines += ["", "![held-out success](mdgps.png)", ""]
-    write_report(ROOT / "results" / "mdgps.md", "\n".join(lines))
+    fig.savefig(ROOT / "results" / f"{name}.png", dpi=110)
+    lines += ["", f"![held-out success]({name}.png)", ""]
+    write_report(ROOT / "results" / f"{name}.md", "\n".join(lines))
     print("\n".join(lines))
 
 
@@ -215,14 +234,15 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--episodes", type=int, default=600, help="budget: episodes per training condition")
     parser.add_argument("--eval-every", type=int, default=20, help="evaluate every this many episodes per condition")
-    parser.add_argument("--threshold", type=float, default=0.9, help="held-out success of episodes-to-threshold")
+    parser.add_argument("--threshold", type=float, default=None,
+                        help="held-out success of episodes-to-threshold (default: 0.8 on Insertion2D, else 0.9)")
     parser.add_argument("--report", action="store_true", help="only write the table and the figure")
     args = parser.parse_args(argv)
     if not args.report:
         for seed in args.seeds:
             for variant in args.variants:
                 run(args.env, variant, seed, args.episodes, args.eval_every)
-    report(args.env, args.threshold)
+    report(args.env, THRESHOLDS.get(args.env, 0.9) if args.threshold is None else args.threshold)
     return 0
 
 
