@@ -39,7 +39,9 @@ gps/Reacher-v0:
 # observation (--env-kwargs observation:state), lqr_flm, 5 samples, seed 0, 12 iterations: the network inserts on
 # 4/4 training and 9/9 held-out positions; blind, the same run: 1/4 and 5/9 (laplace had shrunk the step to its
 # minimum by then; the const rule was erratic there: 1/4, 5/9 with a policy KL of 779 nats at the end).
-# PILQR-MDGPS with the state observation (10 samples, 9 iterations): 3/4 and 7/9.
+# PILQR-MDGPS with the state observation (10 samples, 9 iterations): 3/4 and 7/9. Measured over 3 seeds (30
+# iterations, scripts/bench_mdgps.py --env gps/Insertion2D-v0): 0.67 +- 0.19 of the 5 held-out positions inside the
+# training square, 0.42 of the training ones (results/mdgps_Insertion2D-v0.md).
 gps/Insertion2D-v0:
   <<: *mdgps-defaults
   n_timesteps: 40000            # 20 iterations
