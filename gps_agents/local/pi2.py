@@ -46,9 +46,10 @@ def pi2_temperature(S: np.ndarray, kl_threshold: float, min_temperature: float =
     :param kl_threshold: ε; at least log N makes any η admissible, so ``min_temperature`` is returned.
     :param min_temperature: lower bound (the original's ``min_temperature``).
     :param max_temperature: upper bound, raised where needed to 1000 × the step's spread of S, at which the weights
-        are uniform to within 0.1 %: a fixed bound let a cost-to-go spread beyond it (a residual replay that
-        diverged through the fitted model, 1e20 on Reacher PILQR-MDGPS) put all weight on one sample, which
-        zeroed the covariance (eigenvalues 1e-60) and left no positive-definite LQR step an iteration later.
+        are uniform to within 0.1 %: a fixed bound let a cost-to-go spread far beyond it (a residual replay that
+        diverged through the fitted model on Reacher PILQR-MDGPS; weights peaked to 1e-110 imply spreads of 1e14
+        and more) put all weight on one sample, which zeroed the covariance (eigenvalues 1e-60) and left no
+        positive-definite LQR step an iteration later.
     :param iterations: bisection steps on log η (100 halve the bracket to far below float precision).
     """
     spread = S.max(axis=0) - S.min(axis=0)
