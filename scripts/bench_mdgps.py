@@ -36,10 +36,9 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
-from common import load_hyperparams, write_report
+from common import algos, load_hyperparams, write_report
 
 import envs  # noqa: F401  (registers gps/*)
-from gps_agents import GPS, MDGPS
 from gps_agents.evaluation import evaluate_conditions
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -99,7 +98,7 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
     def make_env():
         return gym.make(env_id, **env_kwargs)
 
-    agent = {"mdgps": MDGPS, "gps": GPS}[algo](env=make_env(), seed=seed, **hyperparams)
+    agent = algos()[algo](env=make_env(), seed=seed, **hyperparams)
     from stable_baselines3.common.logger import configure
 
     agent.set_logger(configure(None, []))

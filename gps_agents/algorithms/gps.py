@@ -58,7 +58,6 @@ from gps_agents.local.policy_dual import (
     mean_dual_step,
     update_policy_weight,
 )
-from gps_agents.local.policy_kl import controller_policy_kl
 from gps_agents.sampling import TrajectorySamples
 
 METHODS = ("dual_gd", "badmm")
@@ -251,8 +250,9 @@ class GPS(MDGPS):
             teach = not (badmm and self.iteration == 0 and inner == 0)  # nothing to teach from yet
             if teach:
                 s_started = time.perf_counter()
-                values.update(self._s_step(samples, new, self._sample_weights(samples),
-                                           self._target_offset(new, samples) if badmm else None))
+                offset = (badmm_target_offset(new, samples.X, self.policy_dual, self.lambda_k, self.lambda_K)
+                          if badmm else None)
+                values.update(self._s_step(samples, new, self._sample_weights(samples), offset))
                 s_time += time.perf_counter() - s_started
             anchor = self.linearize(samples, add_samples=inner == 0)
             if teach:
@@ -280,9 +280,6 @@ class GPS(MDGPS):
             return None
         return np.broadcast_to(self.policy_dual[:, None], samples.cost.shape)
 
-    def _target_offset(self, controllers: LinearGaussianController, samples: TrajectorySamples) -> np.ndarray:
-        return badmm_target_offset(controllers, samples.X, self.policy_dual, self.lambda_k, self.lambda_K)
-
     def _dual_step(self, samples: TrajectorySamples, sampler: LinearGaussianController, new: LinearGaussianController,
                    anchor: LinearGaussianController, last: bool) -> None:
         """Update the duals after an S-step: the 2014 increment, or BADMM's multipliers and ν."""
@@ -296,9 +293,7 @@ class GPS(MDGPS):
         self.lambda_k, self.lambda_K = mean_dual_step(self.lambda_k, self.lambda_K, new, mean, anchor.K, samples.X,
                                                       self.policy_dual, h["mean_dual_rate"], h["mean_dual_rate_covar"])
         if last:  # the original's MC KL(p ‖ π_θ) between the samplers and the network, on their samples
-            var = self.policy.variance.numpy()
-            kl = np.stack([controller_policy_kl(mean[m], var, sampler[m], samples.X[m]).mean(0)
-                           for m in range(len(samples.X))])
+            kl = self.policy_kl(samples, sampler, reverse=True)
             self.policy_dual = update_policy_weight(self.policy_dual, kl, self.dual_kl, h["weight_rule"],
                                                     h["dual_rate"])
             self.dual_kl = kl

@@ -50,7 +50,7 @@ from gps_agents.linear_gaussian import (
 from gps_agents.local.kl_step import kl_constrained_step, stack_dynamics
 from gps_agents.local.pi2 import pi2_update
 from gps_agents.local.pilqr import lqr_step, model_residual, res_percent_step_mult, residual_pi2
-from gps_agents.local.policy_kl import anchored_step, kl_bounded_towards, policy_controller_kl
+from gps_agents.local.policy_kl import anchored_step, controller_policy_kl, kl_bounded_towards, policy_controller_kl
 from gps_agents.lqr import expected_cost, forward_pass
 from gps_agents.policy_linearization import PolicyGMMPrior, linearize_policy
 from gps_agents.policy_net import GaussianMLPPolicy
@@ -416,11 +416,13 @@ class MDGPS(LQRFLM):
         return {"train/policy_kl_before": before, "train/policy_kl": float(self.policy_kl(samples, new).sum(-1).mean()),
                 "train/policy_loss": fit["loss_after"]}
 
-    def policy_kl(self, samples: TrajectorySamples, controllers: LinearGaussianController) -> np.ndarray:
-        """KL(π_θ(u|o) ‖ p(u|x)) per condition and step, averaged over the samples ``(M, T)``."""
+    def policy_kl(self, samples: TrajectorySamples, controllers: LinearGaussianController,
+                  reverse: bool = False) -> np.ndarray:
+        """KL(π_θ(u|o) ‖ p(u|x)) per condition and step, averaged over the samples ``(M, T)``; ``reverse``:
+        KL(p ‖ π_θ), the direction BADMM's ν follows."""
         mean, var = self.policy.mean_actions(samples.obs), self.policy.variance.numpy()
-        return np.stack([policy_controller_kl(mean[m], var, controllers[m], samples.X[m]).mean(0)
-                         for m in range(len(samples.X))])
+        kl = controller_policy_kl if reverse else policy_controller_kl
+        return np.stack([kl(mean[m], var, controllers[m], samples.X[m]).mean(0) for m in range(len(samples.X))])
 
     # ------------------------------------------------------------------ persistence
     def _resume_arrays(self) -> dict[str, np.ndarray]:
