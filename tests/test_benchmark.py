@@ -177,6 +177,40 @@ def test_report_steps_to_threshold_bounds_and_ratios(tmp_path):
     assert again.startswith("# Results index") and again.rstrip().endswith("after")
 
 
+def test_report_lower_thresholds_and_success_at_equal_env_steps(tmp_path):
+    grid_file = tmp_path / "grid.yml"
+    grid_file.write_text("seeds: [0, 1]\nalgos: [ilqg, lqr_flm, sac]\nknown_model: [ilqg]\nenvs:\n"
+                         "  gps/DoubleIntegrator-v0:\n    success_threshold: 1.0\n    report_thresholds: [0.5]\n"
+                         "    budget: {ilqg: 1000, lqr_flm: 6000, sac: 30000}\n"
+                         "    eval_freq: {trajectory: 2000, sac: 10000}\n")
+    grid = load_grid(grid_file)
+    assert grid.report_thresholds("gps/DoubleIntegrator-v0") == [0.5]
+    for seed in range(2):  # the known-model reference stops at 1000 steps: it must not set the equal budget
+        write_synthetic(tmp_path, "ilqg", seed, [0, 1.0], [0, 1000])
+    # lqr_flm: half the conditions at 2000 / 4000, all never (its budget, 6000, is the equal budget)
+    write_synthetic(tmp_path, "lqr_flm", 0, [0, 0.5, 0.75, 0.75], [0, 2000, 4000, 6000])
+    write_synthetic(tmp_path, "lqr_flm", 1, [0, 0.25, 0.5, 0.5], [0, 2000, 4000, 6000])
+    # sac: evaluated every 10000, so at 6000 env steps its last evaluation is the first one
+    write_synthetic(tmp_path, "sac", 0, [0.25, 0.5, 1.0, 1.0], [0, 10000, 20000, 30000])
+    write_synthetic(tmp_path, "sac", 1, [0.0, 0.5, 0.5, 1.0], [0, 10000, 20000, 30000])
+    paths = write_report(grid, tmp_path)
+    with open(paths["csv"], newline="") as fh:
+        table = {(float(r["threshold"]), r["algo"]): r for r in csv.DictReader(fh)}
+    assert len(table) == 6  # 3 methods x (the threshold, one lower)
+    lqr, lqr_low, sac, sac_low = (table[1.0, "lqr_flm"], table[0.5, "lqr_flm"], table[1.0, "sac"],
+                                  table[0.5, "sac"])
+    assert lqr["steps_to_threshold"] == "> 6000 (0/2 seeds reached)" and lqr["ratio_vs_sac"] == "< 4.17×"
+    assert lqr_low["steps_to_threshold"] == "3000 ± 1000" and sac_low["steps_to_threshold"] == "10000 ± 0"
+    assert lqr_low["ratio_vs_sac"] == "3.33×" and sac["steps_to_threshold"] == "25000 ± 5000"
+    assert {r["equal_steps"] for r in table.values()} == {"6000"}
+    assert float(lqr["success_train_at_equal_steps"]) == pytest.approx(0.625)
+    assert float(sac["success_train_at_equal_steps"]) == pytest.approx(0.125)
+    readme = paths["readme"].read_text()
+    assert "train success at 6000 steps" in readme and "Lower threshold: train success rate ≥ 0.5." in readme
+    assert "| lqr_flm | 2 | 3000 ± 1000 | 3.33× |" in readme
+    assert "| ilqg † | 2 | 1000 ± 0 | 1 ± 0 |" in readme  # identical seeds: "± 0", no roundoff
+
+
 # ---------------------------------------------------------------------------------------------- grid and baselines
 def test_default_grid_has_every_method_on_the_three_tasks():
     from gps_agents import ALGOS
@@ -243,6 +277,10 @@ def test_baselines_build_from_their_zoo_files():
     ("seeds: [0]\nalgos: [sac]\nenvs: {gps/Reacher-v0: {success_threshold: 1.5, budget: 9, eval_freq: 9}}\n",
      "success_threshold"),
     ("seeds: [0]\nalgos: [sac]\nenvs: {gps/Reacher-v0: {success_threshold: 1, eval_freq: 9}}\n", "no budget for sac"),
+    ("seeds: [0]\nalgos: [sac]\nenvs: {gps/Reacher-v0: {success_threshold: 1, report_thresholds: 0.5}}\n",
+     "report_thresholds must be a list"),
+    ("seeds: [0]\nalgos: [sac]\nenvs: {gps/Reacher-v0: {success_threshold: 0.5, report_thresholds: [0.5]}}\n",
+     "repeat"),
     ("seeds: [0]\nalgos: [sac]\nenvs: {gps/Reacher-v0: {success_threshold: 1, budget: -5, eval_freq: 9}}\n",
      "positive whole number"),
     ("seeds: [0]\nalgos: [sac]\nhyperparams: {sac: {learning_start: 5}}\n"

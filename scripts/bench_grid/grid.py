@@ -7,7 +7,9 @@ Top-level keys (see ``scripts/hyperparams/benchmark.yml``):
 * ``known_model``: algos that plan on the env's true model (marked as references in the report).
 * ``envs``: env id -> ``success_threshold`` (train success rate that counts as solved), ``budget`` and
   ``eval_freq`` (env steps; an int, or a mapping from an algo name or a family, ``trajectory`` or
-  ``baseline``, to an int), optional ``env_kwargs`` and ``hyperparams`` (algo -> overrides on this env).
+  ``baseline``, to an int), optional ``env_kwargs``, ``hyperparams`` (algo -> overrides on this env) and
+  ``report_thresholds`` (further train success rates the report gives env steps and ratios for; the runs do not
+  depend on them).
 * ``hyperparams``: algo -> overrides on every env (an env's own entry wins).
 * ``variants``: name -> ``algo`` (a trajectory agent or baseline) and ``hyperparams``: a method of its own in the
   grid, e.g. PILQR-MDGPS as ``mdgps`` with ``local: pilqr``. It is listed under ``algos`` by its name, reads its
@@ -31,7 +33,7 @@ from bench_grid.baselines import BASELINES, load_baseline_hyperparams
 ROOT = Path(__file__).resolve().parents[2]
 GRID_KEYS = {"seeds", "algos", "known_model", "envs", "hyperparams", "variants"}
 VARIANT_KEYS = {"algo", "hyperparams"}
-ENV_KEYS = {"success_threshold", "budget", "eval_freq", "env_kwargs", "hyperparams"}
+ENV_KEYS = {"success_threshold", "budget", "eval_freq", "env_kwargs", "hyperparams", "report_thresholds"}
 FAMILIES = ("trajectory", "baseline")
 
 
@@ -83,6 +85,10 @@ class Grid:
 
     def threshold(self, env_id: str) -> float:
         return float(self.envs[env_id]["success_threshold"])
+
+    def report_thresholds(self, env_id: str) -> list[float]:
+        """The env's further thresholds for the report (the runs do not depend on them)."""
+        return [float(t) for t in self.envs[env_id].get("report_thresholds") or []]
 
 
 def display_path(path: str | Path) -> str:
@@ -157,6 +163,16 @@ def _trajectory_settings(algo: str, env_id: str, overrides: dict[str, Any], env_
     return None if n is None else int(n)
 
 
+def _check_report_thresholds(values: Any, threshold: float, where: str) -> None:
+    if values is None:
+        return
+    if not isinstance(values, list) or not all(
+            not isinstance(t, bool) and isinstance(t, (int, float)) and 0 < t <= 1 for t in values):
+        raise ScriptError(f"{where}: report_thresholds must be a list of numbers in (0, 1], got {values!r}.")
+    if len(set(values) | {threshold}) != len(values) + 1:
+        raise ScriptError(f"{where}: report_thresholds {values} repeat each other or success_threshold {threshold}.")
+
+
 def _variants(table: Any, where: str) -> dict[str, dict[str, Any]]:
     """The grid's ``variants``: name -> ``{"algo": base, "hyperparams": {...}}``, checked."""
     if table is None:
@@ -220,6 +236,7 @@ def load_grid(path: str | Path) -> Grid:
         threshold = settings.get("success_threshold")
         if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not 0 < threshold <= 1:
             raise ScriptError(f"{where}: success_threshold must be a number in (0, 1], got {threshold!r}.")
+        _check_report_thresholds(settings.get("report_thresholds"), threshold, where)
         env_kwargs = dict(settings.get("env_kwargs") or {})
         envs[env_id] = settings
         for algo in algo_names:

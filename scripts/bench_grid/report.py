@@ -9,7 +9,12 @@ Per env and method, over its seeds:
 * final train and test success rate and cost: each seed's last evaluation;
 * ratio against each baseline: baseline steps / method steps (how many times fewer env steps the method
   needs). When only the baseline has unreached seeds it is a lower bound (``> r``); when only the method
-  has, an upper bound (``< r``); when both have, unknown (``n/a``).
+  has, an upper bound (``< r``); when both have, unknown (``n/a``);
+* train success at equal env steps: each seed's last evaluation at or before E, the fewest env steps any
+  learning method (not a known-model one) was run for on the env, so every method is compared on the same
+  number of samples;
+* the same steps and ratios for the env's ``report_thresholds``, lower bars that more seeds clear where the
+  threshold itself leaves most ratios unknown.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ from __future__ import annotations
 import csv
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +40,7 @@ class MethodSummary:
 
     env: str
     algo: str
+    threshold: float
     family: str
     known_model: bool
     seeds: int
@@ -80,26 +86,56 @@ def summarize(runs: Sequence[dict[str, list[dict[str, float]]]], threshold: floa
     :param runs: :func:`read_run` of each seed.
     :param threshold: train success rate that counts as reaching the goal.
     """
-    steps, reached, curves = [], [], []
+    curves = []
     final: dict[str, list[float]] = {k: [] for k in ("success_train", "success_test", "cost_train", "cost_test",
                                                      "model_steps")}
     for run in runs:
         train = run["train"]
-        x = np.array([r["env_steps"] for r in train])
-        success = np.array([r["success_rate"] for r in train])
-        hit = np.flatnonzero(success >= threshold)
-        steps.append(x[hit[0]] if hit.size else x[-1])
-        reached.append(bool(hit.size))
-        curves.append((x, success, np.array([r["cost_mean"] for r in train])))
+        curves.append((np.array([r["env_steps"] for r in train]), np.array([r["success_rate"] for r in train]),
+                       np.array([r["cost_mean"] for r in train])))
         for split in ("train", "test"):
             last = run[split][-1] if run.get(split) else None
             final[f"success_{split}"].append(last["success_rate"] if last else math.nan)
             final[f"cost_{split}"].append(last["cost_mean"] if last else math.nan)
         final["model_steps"].append(train[-1]["model_steps"])
-    mask = np.array(reached)
-    return MethodSummary(env=env, algo=algo, family=family, known_model=known_model, seeds=len(runs),
-                         reached=int(mask.sum()), steps=np.array(steps, dtype=np.float64), reached_mask=mask,
+    steps, mask = first_crossings(curves, threshold)
+    return MethodSummary(env=env, algo=algo, threshold=threshold, family=family, known_model=known_model,
+                         seeds=len(runs), reached=int(mask.sum()), steps=steps, reached_mask=mask,
                          final={k: np.array(v, dtype=np.float64) for k, v in final.items()}, curves=curves)
+
+
+def first_crossings(curves: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], threshold: float,
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Per seed, the env steps of the first evaluation with train success ≥ ``threshold`` (the last evaluated
+    env steps where there is none), and whether there is one."""
+    steps, reached = [], []
+    for x, success, _ in curves:
+        hit = np.flatnonzero(success >= threshold)
+        steps.append(x[hit[0]] if hit.size else x[-1])
+        reached.append(bool(hit.size))
+    return np.array(steps, dtype=np.float64), np.array(reached, dtype=bool)
+
+
+def at_threshold(summary: MethodSummary, threshold: float) -> MethodSummary:
+    """The same runs judged against another train success threshold."""
+    steps, mask = first_crossings(summary.curves, threshold)
+    return replace(summary, threshold=threshold, steps=steps, reached_mask=mask, reached=int(mask.sum()))
+
+
+def equal_steps(rows: Sequence[MethodSummary]) -> int:
+    """The fewest env steps any learning method (known-model references aside, unless there are only those)
+    was evaluated up to: the budget every method is compared at."""
+    learners = [r for r in rows if not r.known_model] or list(rows)
+    return int(min(x[-1] for r in learners for x, _, _ in r.curves))
+
+
+def success_at(summary: MethodSummary, steps: int) -> np.ndarray:
+    """Per seed, the train success rate of the last evaluation at or before ``steps`` env steps (NaN if none)."""
+    values = []
+    for x, success, _ in summary.curves:
+        upto = np.flatnonzero(x <= steps)
+        values.append(success[upto[-1]] if upto.size else math.nan)
+    return np.array(values, dtype=np.float64)
 
 
 def ratio(method: MethodSummary, baseline: MethodSummary) -> tuple[float, str]:
@@ -124,7 +160,10 @@ def mean_std(values: np.ndarray, digits: int = 3) -> str:
     values = values[np.isfinite(values)]
     if values.size == 0:
         return "n/a"
-    return f"{values.mean():.{digits}g} ± {values.std():.2g}"
+    mean, std = values.mean(), values.std()
+    if std <= 1e-12 * max(1.0, abs(mean)):  # identical seeds: no roundoff "± 1.4e-17"
+        std = 0.0
+    return f"{mean:.{digits}g} ± {std:.2g}"
 
 
 def collect(grid: Grid, out: Path) -> dict[str, list[MethodSummary]]:
@@ -143,29 +182,41 @@ def collect(grid: Grid, out: Path) -> dict[str, list[MethodSummary]]:
     return table
 
 
-def write_csv(table: dict[str, list[MethodSummary]], baselines: list[str], path: Path) -> None:
-    """``benchmark.csv``: one row per env × method."""
-    fields = ["env", "algo", "family", "known_model", "seeds", "seeds_reached", "steps_to_threshold", "steps_mean",
-              "steps_std", "steps_is_lower_bound", "final_success_train", "final_success_train_std",
+def by_threshold(grid: Grid, env: str, rows: list[MethodSummary]) -> dict[float, list[MethodSummary]]:
+    """The env's rows judged against its success threshold, then against each of its report thresholds."""
+    return {grid.threshold(env): rows, **{t: [at_threshold(r, t) for r in rows] for t in grid.report_thresholds(env)}}
+
+
+def write_csv(grid: Grid, table: dict[str, list[MethodSummary]], baselines: list[str], path: Path) -> None:
+    """``benchmark.csv``: one row per env × threshold × method (the env's success threshold first)."""
+    fields = ["env", "threshold", "algo", "family", "known_model", "seeds", "seeds_reached", "steps_to_threshold",
+              "steps_mean", "steps_std", "steps_is_lower_bound", "equal_steps", "success_train_at_equal_steps",
+              "success_train_at_equal_steps_std", "final_success_train", "final_success_train_std",
               "final_success_test", "final_success_test_std", "final_cost_train", "final_cost_train_std",
               "final_cost_test", "final_cost_test_std", "model_steps"] + [f"ratio_vs_{b}" for b in baselines]
     with open(path, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fields)
         writer.writeheader()
-        for rows in table.values():
-            by_algo = {r.algo: r for r in rows}
-            for r in rows:
-                row = {"env": r.env, "algo": r.algo, "family": r.family, "known_model": r.known_model, "seeds": r.seeds,
-                       "seeds_reached": r.reached, "steps_to_threshold": r.steps_text(), "steps_mean": r.steps_mean,
-                       "steps_std": float(r.steps.std()), "steps_is_lower_bound": not r.exact,
-                       "model_steps": float(r.final["model_steps"].mean())}
-                for key in ("success_train", "success_test", "cost_train", "cost_test"):
-                    values = r.final[key]
-                    row[f"final_{key}"] = float(np.nanmean(values)) if np.isfinite(values).any() else ""
-                    row[f"final_{key}_std"] = float(np.nanstd(values)) if np.isfinite(values).any() else ""
-                for b in baselines:
-                    row[f"ratio_vs_{b}"] = ratio_text(*ratio(r, by_algo[b])) if b in by_algo else ""
-                writer.writerow(row)
+        for env, env_rows in table.items():
+            budget = equal_steps(env_rows)
+            for threshold, rows in by_threshold(grid, env, env_rows).items():
+                by_algo = {r.algo: r for r in rows}
+                for r in rows:
+                    at_budget = success_at(r, budget)
+                    row = {"env": r.env, "threshold": threshold, "algo": r.algo, "family": r.family,
+                           "known_model": r.known_model, "seeds": r.seeds, "seeds_reached": r.reached,
+                           "steps_to_threshold": r.steps_text(), "steps_mean": r.steps_mean,
+                           "steps_std": float(r.steps.std()), "steps_is_lower_bound": not r.exact,
+                           "equal_steps": budget, "success_train_at_equal_steps": float(np.nanmean(at_budget)),
+                           "success_train_at_equal_steps_std": float(np.nanstd(at_budget)),
+                           "model_steps": float(r.final["model_steps"].mean())}
+                    for key in ("success_train", "success_test", "cost_train", "cost_test"):
+                        values = r.final[key]
+                        row[f"final_{key}"] = float(np.nanmean(values)) if np.isfinite(values).any() else ""
+                        row[f"final_{key}_std"] = float(np.nanstd(values)) if np.isfinite(values).any() else ""
+                    for b in baselines:
+                        row[f"ratio_vs_{b}"] = ratio_text(*ratio(r, by_algo[b])) if b in by_algo else ""
+                    writer.writerow(row)
 
 
 def markdown(grid: Grid, table: dict[str, list[MethodSummary]], baselines: list[str], out: Path,
@@ -183,29 +234,42 @@ def markdown(grid: Grid, table: dict[str, list[MethodSummary]], baselines: list[
              "method. *env steps to threshold*: first evaluation whose train success rate reaches the threshold "
              "(mean ± std over seeds; `> B`: some seed never did within its budget, so ratios involving it are "
              "bounds). *× fewer steps than X*: X's env steps / this method's; `>`: lower bound, `<`: upper bound. "
+             "*train success at E steps*: each seed's last evaluation at or before E, the smallest budget of a "
+             "learning method on the env, so all are compared on the same number of samples. "
              "Final values are each seed's last evaluation. † plans on the env's known model (its env steps do "
              "not count model queries). The trajectory agents' controllers exist for the training conditions only: "
-             "on a test condition they run the controller of the training condition whose initial state is nearest.",
+             "on a test condition they run the controller of the training condition whose initial state is nearest. "
+             "Where few seeds reach the threshold, a second table gives the steps and ratios for a lower one.",
              "",
              "The PILQR paper (Chebotar et al. 2017) reports PILQR-MDGPS needing 25× fewer samples than DDPG and "
              "150× fewer than TRPO on its reacher; the ratios below are ours, measured on these tasks, whatever "
              "they are. PILQR-MDGPS is the row `mdgps_pilqr` (a neural-network policy, evaluated through the "
              "network, as `mdgps` and `gps`); `pilqr` trains per-condition TVLG controllers.",
              ""]
-    for env, rows in table.items():
-        threshold = grid.threshold(env)
-        by_algo = {r.algo: r for r in rows}
-        present = [b for b in baselines if b in by_algo]
-        lines += [f"### {env}", "", f"Threshold: train success rate ≥ {threshold:g}.", "",
-                  "| method | seeds | env steps to threshold | final train success | final test success | final cost "
-                  "(train) | final cost (test) |" + "".join(f" × fewer steps than {b} |" for b in present),
-                  "|---" * (7 + len(present)) + "|"]
-        for r in rows:
-            name = f"{r.algo} †" if r.known_model else r.algo
-            lines.append(f"| {name} | {r.seeds} | {r.steps_text()} | {mean_std(r.final['success_train'])} | "
-                         f"{mean_std(r.final['success_test'])} | {mean_std(r.final['cost_train'], 4)} | "
-                         f"{mean_std(r.final['cost_test'], 4)} |"
-                         + "".join(f" {ratio_text(*ratio(r, by_algo[b]))} |" for b in present))
+    for env, env_rows in table.items():
+        budget = equal_steps(env_rows)
+        lines += [f"### {env}", ""]
+        for k, (threshold, rows) in enumerate(by_threshold(grid, env, env_rows).items()):
+            by_algo = {r.algo: r for r in rows}
+            present = [b for b in baselines if b in by_algo]
+            ratios = "".join(f" × fewer steps than {b} |" for b in present)
+            if k == 0:
+                lines += [f"Threshold: train success rate ≥ {threshold:g}.", "",
+                          f"| method | seeds | env steps to threshold | train success at {budget} steps | final train "
+                          "success | final test success | final cost (train) | final cost (test) |" + ratios,
+                          "|---" * (8 + len(present)) + "|"]
+            else:
+                lines += ["", f"Lower threshold: train success rate ≥ {threshold:g}.", "",
+                          "| method | seeds | env steps to threshold |" + ratios, "|---" * (3 + len(present)) + "|"]
+            for r in rows:
+                name = f"{r.algo} †" if r.known_model else r.algo
+                cells = [name, str(r.seeds), r.steps_text()]
+                if k == 0:
+                    cells += [mean_std(success_at(r, budget)), mean_std(r.final["success_train"]),
+                              mean_std(r.final["success_test"]), mean_std(r.final["cost_train"], 4),
+                              mean_std(r.final["cost_test"], 4)]
+                cells += [ratio_text(*ratio(r, by_algo[b])) for b in present]
+                lines.append("| " + " | ".join(cells) + " |")
         if env in images:
             lines += ["", f"![{env}]({images[env].name})"]
         lines.append("")
@@ -237,6 +301,6 @@ def write_report(grid: Grid, out: str | Path) -> dict[str, Path]:
     images = {env: plot_benchmark_curves({r.algo: r.curves for r in rows}, env,
                                          out / f"benchmark_{env_folder_name(env)}.png", threshold=grid.threshold(env))
               for env, rows in table.items()}
-    write_csv(table, baselines, out / "benchmark.csv")
+    write_csv(grid, table, baselines, out / "benchmark.csv")
     update_readme(out / "README.md", markdown(grid, table, baselines, out, images))
     return {"csv": out / "benchmark.csv", "readme": out / "README.md", **images}

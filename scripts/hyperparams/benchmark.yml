@@ -58,6 +58,7 @@ envs:
     hyperparams: {mdgps: {env_kwargs: {}}, gps: {env_kwargs: {}}}
   gps/Reacher-v0:
     success_threshold: 1.0      # all 8 training targets reached (ILQG: 8 / 8)
+    report_thresholds: [0.5, 0.75]  # 4 and 6 of the 8: most seeds of most methods never reach all 8 in budget
     budget: *budget
     eval_freq: *eval_freq
     # the 8 default targets for every method (mdgps.yml's entry trains on 32 for the held-out experiment of
@@ -65,5 +66,6 @@ envs:
     hyperparams: {mdgps: {env_kwargs: {}, n_timesteps: 100000}}
   gps/Pusher-v0:
     success_threshold: 0.75     # 3 of the 4 layouts: open-loop ILQG pushes 3 / 4, PILQR ends at 0.77 ± 0.25
+    report_thresholds: [0.5]
     budget: *budget
     eval_freq: *eval_freq
