@@ -5,6 +5,7 @@
     python scripts/benchmark.py --quick                      # the seconds-long grid of the tests -> results/quick/
     python scripts/benchmark.py --envs gps/Reacher-v0 --algos sac --seeds 0      # one run of the grid
     python scripts/benchmark.py --ray-address local --workers 2                   # the same runs as Ray tasks
+    python scripts/benchmark.py --verify --envs gps/Insertion2D-v0 --seeds 0      # rerun finished runs, compare
 
 The grid (envs × algos × seeds, budgets, evaluation intervals, success thresholds) is a YAML file, see
 ``scripts/bench_grid/grid.py``. Trajectory agents (``gps_agents.ALGOS``) take their hyperparameters from
@@ -15,7 +16,9 @@ condition, by ``gps_agents.evaluation.evaluate_conditions`` (``scripts/bench_gri
 under ``<out>/benchmark/<env>/<algo>_seed<k>.csv``, with a JSON beside it (settings, the command that
 reproduces it); runs already there are skipped, so an interrupted grid resumes. Every run is seeded and
 single-threaded (torch, numba). ``--report`` writes ``<out>/benchmark.csv``, the benchmark block of
-``<out>/README.md`` and ``<out>/benchmark_<env>.png`` (``scripts/bench_grid/report.py``).
+``<out>/README.md`` and ``<out>/benchmark_<env>.png`` (``scripts/bench_grid/report.py``). ``--verify`` trains
+the selected finished runs again in a scratch folder and records whether each CSV came out bit-identical
+(``<out>/benchmark_reproducibility.md``, ``scripts/bench_grid/verify.py``).
 """
 
 from __future__ import annotations
@@ -58,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--report", action="store_true", help="only aggregate the runs on disk (no training)")
     parser.add_argument("--no-report", action="store_true", help="run, but do not rewrite the report")
     parser.add_argument("--dry-run", action="store_true", help="list the runs and whether each is done")
+    parser.add_argument("--verify", action="store_true",
+                        help="train the selected finished runs again (scratch folder) and record whether each CSV is "
+                             "bit-identical to the stored one (benchmark_reproducibility.md)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -66,6 +72,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
     if args.report and args.no_report:
         raise ScriptError("--report and --no-report exclude each other.")
+    if args.verify and (args.report or args.dry_run):
+        raise ScriptError("--verify reruns finished runs; it excludes --report and --dry-run.")
     grid_path = QUICK_GRID if args.quick else Path(args.grid) if args.grid else DEFAULT_GRID
     out = Path(args.out) if args.out else ROOT / "results" / ("quick" if args.quick else "")
     grid = load_grid(grid_path)
@@ -77,6 +85,16 @@ def main(argv: Sequence[str] | None = None) -> dict:
             status = "done" if is_done(spec, out) else "to run"
             print(f"{status:7s} {spec.name}: {spec.budget} env steps, evaluation every {spec.eval_freq}")
         return {"runs": runs}
+    if args.verify:
+        from bench_grid.verify import verify_runs
+
+        checks = verify_runs(runs, out, workers=args.workers, ray_address=args.ray_address,
+                             progress=not args.no_progress)
+        for check in checks:
+            print(f"{'identical' if check.identical else 'DIFFERS':9s} {check.env} {check.algo} seed {check.seed}"
+                  + (f": {check.first_difference}" if check.first_difference else ""))
+        print(f"wrote {out / 'benchmark_reproducibility.md'}")
+        return {"checks": checks, "out": out}
     outcome = None
     if not args.report:
         outcome = run_grid(runs, out, workers=args.workers, ray_address=args.ray_address,

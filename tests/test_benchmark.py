@@ -25,7 +25,8 @@ import benchmark  # noqa: E402
 from bench_grid.baselines import NormalizedPredictor, build_baseline  # noqa: E402
 from bench_grid.grid import load_grid  # noqa: E402
 from bench_grid.report import write_report  # noqa: E402
-from bench_grid.run import FIELDS, WALL_FIELDS, is_done  # noqa: E402
+from bench_grid.run import FIELDS, is_done  # noqa: E402
+from bench_grid.verify import first_difference, stored_rows  # noqa: E402
 from common import ScriptError, make_env_fn  # noqa: E402
 
 ENV_DIR = "gps-DoubleIntegrator-v0"
@@ -36,9 +37,7 @@ def run_quick(out: Path, *extra: str) -> dict:
     return benchmark.main(["--quick", "--out", str(out), "--no-progress", *extra])
 
 
-def without_wall(path: Path) -> list[dict]:
-    with open(path, newline="") as fh:
-        return [{k: v for k, v in row.items() if k not in WALL_FIELDS} for row in csv.DictReader(fh)]
+without_wall = stored_rows  # a run's CSV rows as text, without the wall-clock columns
 
 
 @pytest.fixture(scope="module")
@@ -82,6 +81,36 @@ def test_same_grid_twice_gives_identical_csvs_also_through_the_process_pool(quic
     for algo in QUICK:
         name = Path("benchmark") / ENV_DIR / f"{algo}_seed0.csv"
         assert without_wall(tmp_path / name) == without_wall(quick / name), algo
+
+
+def test_verify_reruns_finished_runs_and_finds_a_changed_cell(quick, tmp_path):
+    out = tmp_path / "verify"
+    shutil.copytree(quick, out)
+    result = run_quick(out, "--verify", "--algos", "lqr_flm", "ppo")
+    assert [(c.algo, c.identical) for c in result["checks"]] == [("lqr_flm", True), ("ppo", True)]
+    assert "**2 of 2 reruns identical.**" in (out / "benchmark_reproducibility.md").read_text()
+    # a stored result that no rerun gives: the check says where
+    path = out / "benchmark" / ENV_DIR / "ppo_seed0.csv"
+    rows = list(csv.DictReader(open(path, newline="")))
+    rows[3]["cost_mean"] = str(float(rows[3]["cost_mean"]) + 1e-9)
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+    check, = run_quick(out, "--verify", "--algos", "ppo")["checks"]
+    assert not check.identical and check.first_difference.startswith("row 3 (") and "cost_mean" in check.first_difference
+    record = (out / "benchmark_reproducibility.md").read_text()  # ppo's row replaced, lqr_flm's kept
+    assert "**1 of 2 reruns identical.**" in record and record.count("| ppo |") == 1
+    with pytest.raises(ScriptError, match="finished runs only"):
+        run_quick(tmp_path / "empty", "--verify", "--algos", "sac")
+
+
+def test_first_difference_names_the_row_the_cell_or_the_length():
+    a = [{"split": "train", "env_steps": "0", "cost_mean": "1.5"}, {"split": "test", "env_steps": "0", "cost_mean": "2"}]
+    assert first_difference(a, [dict(r) for r in a]) == ""
+    assert first_difference(a, a[:1]) == "2 rows stored vs 1 rerun"
+    b = [a[0], {**a[1], "cost_mean": "2.0000001"}]
+    assert first_difference(a, b) == "row 1 (test at 0 env steps): cost_mean 2 vs 2.0000001"
 
 
 def test_rerun_skips_finished_runs_and_restarts_a_partial_one(quick, tmp_path):
