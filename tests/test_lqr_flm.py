@@ -135,6 +135,20 @@ def test_kl_step_names_condition_and_iteration_when_no_pd_solution_exists():
         kl_constrained_step(prev, dyns, C, c, np.ones(3), np.ones(3), max_eta=1e8, iteration=7)
 
 
+def test_kl_step_can_keep_the_anchor_of_a_condition_without_pd_solution():
+    rng = np.random.default_rng(6)
+    dyns, C, c, prev = random_lg_problem(rng)
+    plain = kl_constrained_step(prev, dyns, C, c, np.ones(3), np.ones(3), max_eta=1e8)
+    C[1, 4, 3:, 3:] = -1e30 * np.eye(2)
+    kept = kl_constrained_step(prev, dyns, C, c, np.ones(3), np.ones(3), max_eta=1e8, keep_if_no_pd=True)
+    for name in ("K", "k", "cov"):  # condition 1 keeps its anchor: the step's limit as η grows without bound
+        np.testing.assert_array_equal(getattr(kept.controller, name)[1], getattr(prev, name)[1])
+    assert kept.kl[1] == 0.0 and not kept.converged[1] and kept.eta[1] == 1e8
+    for m in (0, 2):  # the other conditions take their step as before
+        np.testing.assert_array_equal(kept.controller.K[m], plain.controller.K[m])
+        assert kept.kl[m] == plain.kl[m] and kept.converged[m]
+
+
 def test_quadratic_expansion_is_exact_for_a_quadratic_cost():
     rng = np.random.default_rng(7)
     env = gym.make("gps/DoubleIntegrator-v0").unwrapped

@@ -262,11 +262,34 @@ def test_anchored_step_falls_back_per_condition_where_the_policy_admits_no_pd_so
         return KLStepResult(a.copy(), np.full(len(idx), 2.0), np.ones(len(idx)), np.ones(len(idx), dtype=int),
                             np.ones(len(idx), dtype=bool))
 
-    result, fell_back = anchored_step(step, anchor, fallback)
+    result, fell_back, kept = anchored_step(step, anchor, fallback)
     np.testing.assert_array_equal(fell_back, [False, True])
+    np.testing.assert_array_equal(kept, [False, False])
     np.testing.assert_array_equal(result.controller.K[0], anchor.K[0])
     np.testing.assert_array_equal(result.controller.K[1], fallback.K[1])
     assert result.eta.shape == (2,)
+
+
+def test_anchored_step_keeps_a_condition_with_no_pd_solution_around_either_anchor_only_if_asked():
+    rng = np.random.default_rng(8)
+    anchor = LinearGaussianController(*(np.stack([a, a + 1.0]) for a in (
+        random_controller(rng, 4, 3, 2).K, np.zeros((4, 2)), np.broadcast_to(np.eye(2), (4, 2, 2)),
+        np.broadcast_to(np.eye(2), (4, 2, 2)), np.broadcast_to(np.eye(2), (4, 2, 2)))))
+
+    def result(a, n, kl):
+        return KLStepResult(a.copy(), np.full(n, 2.0), np.full(n, kl), np.ones(n, dtype=int), np.ones(n, dtype=bool))
+
+    def step(a, idx):  # condition 1 has no PD solution around any anchor
+        if 1 in idx:
+            raise PDSearchError("no PD solution")
+        return result(a, len(idx), 1.0)
+
+    with pytest.raises(PDSearchError):
+        anchored_step(step, anchor, anchor.copy())
+    out, fell_back, kept = anchored_step(step, anchor, anchor.copy(), keep_step=lambda a, idx: result(a, len(idx), 0.0))
+    np.testing.assert_array_equal(fell_back, [False, True])
+    np.testing.assert_array_equal(kept, [False, True])
+    np.testing.assert_array_equal(out.kl, [1.0, 0.0])
 
 
 # ---------------------------------------------------------------------------------------------- the agent

@@ -346,16 +346,19 @@ class MDGPS(LQRFLM):
     def _c_step_lqr_flm(self, samples, sampler, anchor, dynamics, cost):
         epsilon = self.kl_schedule.sum() * self.step_mult
 
-        def step_fn(a, idx):
+        def step_fn(a, idx, keep_if_no_pd=False):
             return kl_constrained_step(a, [dynamics[i] for i in idx], cost.Cm[idx], cost.cv[idx], epsilon[idx],
-                                       self.eta[idx], iteration=self.iteration)
+                                       self.eta[idx], iteration=self.iteration, keep_if_no_pd=keep_if_no_pd)
 
-        step, fell_back = anchored_step(step_fn, anchor, sampler)
+        # a condition with no PD step around either anchor keeps the sampling controllers for this iteration
+        step, fell_back, kept = anchored_step(step_fn, anchor, sampler,
+                                              keep_step=lambda a, idx: step_fn(a, idx, keep_if_no_pd=True))
         self.eta = step.eta
         return step.controller, {"train/kl": float(np.mean(step.kl)), "train/kl_target": float(np.mean(epsilon)),
                                  "train/eta": float(np.mean(step.eta)), "train/eta_passes": float(np.mean(step.passes)),
                                  "train/eta_converged": float(np.mean(step.converged)),
-                                 "train/anchor_fallbacks": float(fell_back.sum())}
+                                 "train/anchor_fallbacks": float(fell_back.sum()),
+                                 "train/controllers_kept": float(kept.sum())}
 
     def _c_step_pilqr(self, samples, sampler, anchor, dynamics, cost):
         h = self.hyper
@@ -369,7 +372,7 @@ class MDGPS(LQRFLM):
             return lqr_step(a, [dynamics[i] for i in idx], QuadraticCost(*(part[idx] for part in cost)), epsilon[idx],
                             self.eta[idx], h["cons_per_step"], self.iteration)[0]
 
-        step, fell_back = anchored_step(step_fn, anchor, sampler)
+        step, fell_back, _ = anchored_step(step_fn, anchor, sampler)
         kl_total = step.kl.sum(-1) if h["cons_per_step"] else step.kl
         self.eta = step.eta
         new, temperatures, weights_kl = residual_pi2(step.controller, samples.cost, residual, samples.noise,

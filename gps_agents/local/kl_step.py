@@ -57,7 +57,7 @@ def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGau
                         c: np.ndarray, epsilon: np.ndarray, eta0: np.ndarray, min_eta: float = 1e-8,
                         max_eta: float = 1e16, max_iter: int = 50, del0: float = 1e-4, tol: float = 0.1,
                         iteration: int | None = None, policy: LinearGaussianController | None = None,
-                        policy_weight: np.ndarray | None = None) -> KLStepResult:
+                        policy_weight: np.ndarray | None = None, keep_if_no_pd: bool = False) -> KLStepResult:
     """One LQR-FLM update of M controllers.
 
     :param prev: anchors p̄ (the previous controllers) ``(M, T, ...)``.
@@ -75,7 +75,12 @@ def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGau
     :param policy: a second reference π̄ ``(M, T, ...)`` whose KL the step pays for at ν_t per step (GPS, BADMM);
         ``None`` for plain LQR-FLM.
     :param policy_weight: ν_t ≥ 0 ``(M, T)`` (with ``policy``).
-    :raises PDSearchError: naming the condition (and iteration) if no PD solution exists for any η.
+    :param keep_if_no_pd: where no η ≤ ``max_eta`` gives a PD solution, return that condition's anchor unchanged
+        (the step's limit as η → ∞; KL 0, not converged) instead of raising. Measured case (MDGPS on Pusher,
+        seed 2, iteration 3): the anchor's closed loop on the fitted dynamics grows 1.1–5× per step, so the
+        O(1/η) cost part of V_xx, roundoff at η = 1e16, is amplified to O(1e5) and indefinite within 25 steps.
+    :raises PDSearchError: naming the condition (and iteration) if no PD solution exists for any η (unless
+        ``keep_if_no_pd``).
     """
     epsilon = np.broadcast_to(np.asarray(epsilon, dtype=np.float64), (len(dynamics),))
     eta0 = np.asarray(eta0, dtype=np.float64)
@@ -92,9 +97,16 @@ def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGau
         return lambda eta: policy_weighted_surrogate(C[m], c[m], *log_quadratic, eta, *policy_quadratic,
                                                      policy_weight[m])
 
-    steps = condition_map(lambda m: _condition_step(prev[m], dynamics[m], surrogate(m), float(epsilon[m]),
-                                                    float(eta0[m]), min_eta, max_eta, max_iter, del0, tol, m,
-                                                    iteration), len(dynamics))
+    def condition(m: int):
+        try:
+            return _condition_step(prev[m], dynamics[m], surrogate(m), float(epsilon[m]), float(eta0[m]), min_eta,
+                                   max_eta, max_iter, del0, tol, m, iteration)
+        except PDSearchError:
+            if not keep_if_no_pd:
+                raise
+            return prev[m], max_eta, 0.0, 0, False
+
+    steps = condition_map(condition, len(dynamics))
     controllers, eta, kl, passes, converged = zip(*steps, strict=True)
     return KLStepResult(stack_controllers(list(controllers)), np.array(eta), np.array(kl), np.array(passes),
                         np.array(converged))

@@ -132,7 +132,9 @@ def _logdet(controller: LinearGaussianController) -> np.ndarray:
 
 
 def anchored_step(step: Callable[[LinearGaussianController, np.ndarray], Any], anchor: LinearGaussianController,
-                  fallback: LinearGaussianController) -> tuple[Any, np.ndarray]:
+                  fallback: LinearGaussianController,
+                  keep_step: Callable[[LinearGaussianController, np.ndarray], Any] | None = None,
+                  ) -> tuple[Any, np.ndarray, np.ndarray]:
     """A KL-constrained step of M conditions around ``anchor``, falling back to ``fallback`` per condition.
 
     The linearised policy can be a poor anchor under a fitted model: its gains come from a regression on a few
@@ -147,23 +149,34 @@ def anchored_step(step: Callable[[LinearGaussianController, np.ndarray], Any], a
         :class:`~gps_agents.local.per_step_kl.PerStepKLResult`) with leading axis the conditions.
     :param anchor: π̄ ``(M, T, ...)``.
     :param fallback: the other anchor ``(M, T, ...)``.
-    :returns: the result for all M conditions and which of them fell back ``(M,)``.
-    :raises PDSearchError: if a condition has no PD solution around either anchor.
+    :param keep_step: like ``step``, for a condition with no PD solution around either anchor: the same step
+        around ``fallback`` that keeps it where no η is PD (e.g. ``kl_constrained_step(..., keep_if_no_pd=True)``);
+        ``None``: such a condition raises.
+    :returns: the result for all M conditions, which of them fell back ``(M,)``, and which of those went to
+        ``keep_step`` ``(M,)``.
+    :raises PDSearchError: if a condition has no PD solution around either anchor and there is no ``keep_step``.
     """
     M = anchor.K.shape[0]
     try:
-        return step(anchor, np.arange(M)), np.zeros(M, dtype=bool)
+        return step(anchor, np.arange(M)), np.zeros(M, dtype=bool), np.zeros(M, dtype=bool)
     except PDSearchError:
         pass
-    parts, fell_back = [], np.zeros(M, dtype=bool)
+    parts, fell_back, kept = [], np.zeros(M, dtype=bool), np.zeros(M, dtype=bool)
     for m in range(M):
         idx = np.array([m])
         try:
             parts.append(step(anchor[idx], idx))
+            continue
         except PDSearchError:
-            parts.append(step(fallback[idx], idx))
             fell_back[m] = True
+        try:
+            parts.append(step(fallback[idx], idx))
+        except PDSearchError:
+            if keep_step is None:
+                raise
+            parts.append(keep_step(fallback[idx], idx))
+            kept[m] = True
     merged = {f.name: (stack_controllers([p.controller[0] for p in parts]) if f.name == "controller"
                        else np.concatenate([getattr(p, f.name) for p in parts]))
               for f in dataclasses.fields(parts[0])}
-    return type(parts[0])(**merged), fell_back
+    return type(parts[0])(**merged), fell_back, kept
