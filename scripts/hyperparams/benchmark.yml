@@ -12,7 +12,8 @@
 # Estimated CPU time: DDPG/TD3/SAC 50k steps ~ 9 min a run (27 runs, 4.3 h), PPO/TRPO 300k steps ~ 3-8 min
 #   (18 runs, 1.5 h), the TVLG agents with their own budgets ~ 1-10 min (36 runs, ~1.8 h; ILQG's first
 #   iteration plans to convergence on the known model, 25-100 s), MDGPS, PILQR-MDGPS and GPS ~ 1-6 min (27 runs,
-#   ~1.6 h; Insertion2D's took 50-60 s), i.e. ~9.2 h CPU, ~4.6 h wall with 2 workers.
+#   ~1.6 h; Insertion2D's took 50-60 s), i.e. ~9.2 h CPU, ~4.6 h wall with 2 workers. Measured (the runs' JSON
+#   wall_s, partly under load from other work): about 11 h in all, ~5.5 h with 2 workers.
 # One evaluation (all training + all test conditions, one deterministic episode each) takes ~0.6 s on
 #   Insertion2D (4 + 9) and Pusher (4 + 8), ~3.4 s on Reacher (8 + 300).
 #
