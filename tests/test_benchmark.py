@@ -37,9 +37,6 @@ def run_quick(out: Path, *extra: str) -> dict:
     return benchmark.main(["--quick", "--out", str(out), "--no-progress", *extra])
 
 
-without_wall = stored_rows  # a run's CSV rows as text, without the wall-clock columns
-
-
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("bench") / "first"
@@ -66,7 +63,7 @@ def test_quick_grid_writes_one_csv_per_run_with_every_split(quick):
         assert meta["num_timesteps"] == points[-1] and meta["seed"] == 0 and meta["family"] in ("trajectory", "baseline")
         assert f"--algos {algo} --seeds 0" in meta["command"] and "benchmark_quick.yml" in meta["command"]
     # the trajectory agent learned something on the linear system; the untrained evaluation at step 0 did not succeed
-    lqr = [r for r in without_wall(quick / "benchmark" / ENV_DIR / "lqr_flm_seed0.csv") if r["split"] == "train"]
+    lqr = [r for r in stored_rows(quick / "benchmark" / ENV_DIR / "lqr_flm_seed0.csv") if r["split"] == "train"]
     assert float(lqr[0]["cost_mean"]) > 10 * float(lqr[-1]["cost_mean"])
     with open(quick / "benchmark.csv", newline="") as fh:
         table = {r["algo"]: r for r in csv.DictReader(fh)}
@@ -80,7 +77,7 @@ def test_same_grid_twice_gives_identical_csvs_also_through_the_process_pool(quic
     assert len(result["outcome"].written) == 3
     for algo in QUICK:
         name = Path("benchmark") / ENV_DIR / f"{algo}_seed0.csv"
-        assert without_wall(tmp_path / name) == without_wall(quick / name), algo
+        assert stored_rows(tmp_path / name) == stored_rows(quick / name), algo
 
 
 def test_verify_reruns_finished_runs_and_finds_a_changed_cell(quick, tmp_path):
@@ -124,7 +121,7 @@ def test_rerun_skips_finished_runs_and_restarts_a_partial_one(quick, tmp_path):
     assert {s.algo for s in result["outcome"].skipped} == {"lqr_flm", "ppo"}
     assert [p.name for p in result["outcome"].written] == ["sac_seed0.csv"]
     assert not (folder / "sac_seed0.csv.tmp").exists()
-    assert without_wall(folder / "sac_seed0.csv") == without_wall(quick / "benchmark" / ENV_DIR / "sac_seed0.csv")
+    assert stored_rows(folder / "sac_seed0.csv") == stored_rows(quick / "benchmark" / ENV_DIR / "sac_seed0.csv")
     assert {a: (folder / f"{a}_seed0.csv").stat().st_mtime_ns for a in stamps} == stamps
 
 
@@ -146,7 +143,7 @@ def test_ray_local_instance_gives_the_same_csvs(quick, tmp_path):
     assert len(result["outcome"].written) == 2 and not result["outcome"].failed
     for algo in ("lqr_flm", "ppo"):
         name = Path("benchmark") / ENV_DIR / f"{algo}_seed0.csv"
-        assert without_wall(tmp_path / name) == without_wall(quick / name), algo
+        assert stored_rows(tmp_path / name) == stored_rows(quick / name), algo
 
 
 # ---------------------------------------------------------------------------------------------- report

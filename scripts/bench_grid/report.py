@@ -40,7 +40,6 @@ class MethodSummary:
 
     env: str
     algo: str
-    threshold: float
     family: str
     known_model: bool
     seeds: int
@@ -99,7 +98,7 @@ def summarize(runs: Sequence[dict[str, list[dict[str, float]]]], threshold: floa
             final[f"cost_{split}"].append(last["cost_mean"] if last else math.nan)
         final["model_steps"].append(train[-1]["model_steps"])
     steps, mask = first_crossings(curves, threshold)
-    return MethodSummary(env=env, algo=algo, threshold=threshold, family=family, known_model=known_model,
+    return MethodSummary(env=env, algo=algo, family=family, known_model=known_model,
                          seeds=len(runs), reached=int(mask.sum()), steps=steps, reached_mask=mask,
                          final={k: np.array(v, dtype=np.float64) for k, v in final.items()}, curves=curves)
 
@@ -119,7 +118,7 @@ def first_crossings(curves: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
 def at_threshold(summary: MethodSummary, threshold: float) -> MethodSummary:
     """The same runs judged against another train success threshold."""
     steps, mask = first_crossings(summary.curves, threshold)
-    return replace(summary, threshold=threshold, steps=steps, reached_mask=mask, reached=int(mask.sum()))
+    return replace(summary, steps=steps, reached_mask=mask, reached=int(mask.sum()))
 
 
 def equal_steps(rows: Sequence[MethodSummary]) -> int:

@@ -30,11 +30,14 @@ class Check:
     env: str
     algo: str
     seed: int
-    identical: bool
     rows: int  # rows of the stored CSV
     first_difference: str  # "" when identical
     checked: str  # when
     versions: str  # the packages of the rerun
+
+    @property
+    def identical(self) -> bool:
+        return not self.first_difference
 
 
 def stored_rows(path: Path) -> list[dict[str, str]]:
@@ -77,9 +80,8 @@ def verify_runs(runs: list[RunSpec], out: str | Path, workers: int = 1, ray_addr
         checks = []
         for spec in runs:
             stored, rerun = stored_rows(spec.csv_path(out)), stored_rows(spec.csv_path(scratch))
-            difference = first_difference(stored, rerun)
-            checks.append(Check(env=spec.env, algo=spec.algo, seed=spec.seed, identical=not difference,
-                                rows=len(stored), first_difference=difference,
+            checks.append(Check(env=spec.env, algo=spec.algo, seed=spec.seed, rows=len(stored),
+                                first_difference=first_difference(stored, rerun),
                                 checked=time.strftime("%Y-%m-%d %H:%M"), versions=versions))
     write_record(checks, out)
     return checks
@@ -93,7 +95,7 @@ def write_record(checks: list[Check], out: Path) -> None:
         with open(path, newline="") as fh:
             record = {(r["env"], r["algo"], r["seed"]): r for r in csv.DictReader(fh)}
     for check in checks:
-        row = {k: str(v) for k, v in asdict(check).items()}
+        row = {k: str(v) for k, v in {**asdict(check), "identical": check.identical}.items()}
         record[row["env"], row["algo"], row["seed"]] = row
     rows = [record[key] for key in sorted(record)]
     with open(path, "w", newline="") as fh:
