@@ -69,6 +69,12 @@ def test_default_policy_argument(case):
     assert agent.policy is not None
 
 
+def test_an_env_in_the_policy_place_is_refused_clearly(case):
+    cls, env_id, kwargs, _ = case
+    with pytest.raises(TypeError, match=r"first argument is the policy.*env=env"):
+        cls(gym.make(env_id), **kwargs)
+
+
 def observations(env_id, n=6, seed=1):
     env = gym.make(env_id)
     obs = [env.reset(options={"condition": c % env.unwrapped.num_conditions})[0] for c in range(n)]

@@ -86,6 +86,10 @@ class TrajectoryAlgorithm(BaseAlgorithm):
         device: th.device | str = "cpu",
         _init_setup_model: bool = True,
     ) -> None:
+        if isinstance(policy, (gym.Env, VecEnv)):
+            name = type(self).__name__
+            raise TypeError(f"{name}'s first argument is the policy, but an env was passed there; pass the env by "
+                            f"name, {name}(env=env), or after the policy, {name}('TVLGPolicy', env).")
         if isinstance(env, str):
             env = gym.make(env)
         check_action_space(env)
