@@ -9,6 +9,11 @@ controllers of all training conditions are evaluated on the env (one episode eac
 training): *cost* below is their mean episode cost, *success* the share of conditions that succeed.
 *sample success* is the share of that iteration's exploration rollouts that succeed. One CSV per
 (env, agent, seed) under ``results/pilqr/``; finished runs are skipped, so an interrupted benchmark resumes.
+At the end of a run the final controllers are also rolled out ``FINAL_ROLLOUTS`` times from each training
+condition *with* their exploration noise (``predict(deterministic=False)``, torch seeded with the run's seed):
+the share that succeeds is the *final rollout success*, written beside the CSV as ``<agent>_seed<k>_final.json``.
+It is the success rate at convergence that the Plug target asks for, measured on fresh rollouts of the
+controllers that training ends with (the last iteration's samples come from the controllers before it).
 
 Report (``results/pilqr.md``, ``results/pilqr.png``), mean ± std over seeds:
 * final cost: each seed's cost averaged over its last 3 iterations;
@@ -38,10 +43,26 @@ AGENTS = ("lqr_flm", "pilqr", "pi2")
 FIELDS = ["iteration", "env_steps", "episodes_per_condition", "cost", "success", "per_condition_success",
           "sample_cost", "sample_success", "sample_s", "update_s", "residual_ratio", "kl", "step_mult"]
 FINAL_WINDOW = 3
+FINAL_ROLLOUTS = 25  #: noisy rollouts of the final controllers per training condition
 
 
 def run_path(env_id: str, agent: str, seed: int) -> Path:
     return OUT / env_id.replace("/", "-") / f"{agent}_seed{seed}.csv"
+
+
+def final_path(env_id: str, agent: str, seed: int) -> Path:
+    return run_path(env_id, agent, seed).with_name(f"{agent}_seed{seed}_final.json")
+
+
+def final_rollouts(agent, make_env, seed: int) -> dict:
+    """Roll the final controllers out FINAL_ROLLOUTS times per training condition, noise included."""
+    import torch as th
+
+    th.manual_seed(seed)
+    conditions = list(range(agent.task.num_conditions))
+    ev = evaluate_conditions(agent, make_env, conditions, episodes_per_condition=FINAL_ROLLOUTS, deterministic=False)
+    return {"rollouts_per_condition": FINAL_ROLLOUTS, "rollout_success": ev["success_rate"],
+            "per_condition_success": ev["per_condition_success"], "cost_mean": ev["cost_mean"]}
 
 
 def run(env_id: str, agent_name: str, seed: int) -> Path:
@@ -79,6 +100,10 @@ def run(env_id: str, agent_name: str, seed: int) -> Path:
         print(f"  it {it:3d}: cost {r['cost']:9.3f} success {r['success']:.2f} sample success {r['sample_success']:.2f} "
               f"update {r['update_s']:.2f}s sample {r['sample_s']:.2f}s", flush=True)
     path.parent.mkdir(parents=True, exist_ok=True)
+    rollouts = final_rollouts(agent, lambda: gym.make(env_id, **env_kwargs), seed)
+    print(f"  final controllers, {FINAL_ROLLOUTS} noisy rollouts per condition: success "
+          f"{rollouts['rollout_success']:.3f} {rollouts['per_condition_success']}", flush=True)
+    final_path(env_id, agent_name, seed).write_text(json.dumps(rollouts, indent=1) + "\n")
     tmp = path.with_suffix(".tmp")
     with open(tmp, "w", newline="") as fh:
         writer = csv.DictWriter(fh, FIELDS)
@@ -97,6 +122,15 @@ def load_runs(env_id: str, agent: str) -> list[list[dict]]:
             runs.append([{k: (json.loads(v) if k == "per_condition_success" else float(v) if v not in ("", "None")
                               else np.nan) for k, v in row.items()} for row in csv.DictReader(fh)])
     return runs
+
+
+def final_rollout_success(env_id: str, agent: str) -> np.ndarray | None:
+    """Each seed's final rollout success, or None unless every seed of the agent on the env has it."""
+    seeds = [int(p.stem.split("seed")[1]) for p in sorted((OUT / env_id.replace("/", "-")).glob(f"{agent}_seed*.csv"))]
+    paths = [final_path(env_id, agent, k) for k in seeds]
+    if not paths or not all(p.exists() for p in paths):
+        return None
+    return np.array([json.loads(p.read_text())["rollout_success"] for p in paths])
 
 
 def curve(runs: list[list[dict]], key: str) -> tuple[np.ndarray, np.ndarray]:
@@ -134,9 +168,11 @@ def report(env_ids: list[str]) -> None:
              "Hyperparameters: `scripts/hyperparams/{lqr_flm,pilqr,pi2}.yml` (each env's entry). *cost*: the noise-free "
              "controllers' mean episode cost over the training conditions; *success*: share of training conditions "
              "whose noise-free controller succeeds; *rollout success*: share of the last iteration's exploration "
-             "rollouts that succeed. Mean ± std over seeds.", "",
+             f"rollouts that succeed; *final rollout success*: share of {FINAL_ROLLOUTS} fresh noisy rollouts per "
+             "condition of the final controllers that succeed (– for runs made before it was measured). "
+             "Mean ± std over seeds.", "",
              "| env | agent | seeds | episodes/cond | final cost | final success | rollout success (last it.) | "
-             "episodes/cond to PI2's final cost |", "|---|---|---|---|---|---|---|---|"]
+             "final rollout success | episodes/cond to PI2's final cost |", "|---|---|---|---|---|---|---|---|---|"]
     targets = []
     fig, axes = plt.subplots(2, max(1, len(present)), figsize=(5 * max(1, len(present)), 7), squeeze=False)
     for col, env_id in enumerate(present):
@@ -152,8 +188,10 @@ def report(env_ids: list[str]) -> None:
             finals[agent] = final(cost)
             reach[agent] = episodes_to_reach(episodes, cost.mean(0), target)
             reach_text = "never" if not np.isfinite(reach[agent]) else f"{reach[agent]:.0f}"
+            fresh = final_rollout_success(env_id, agent)
             lines.append(f"| {env_id} | {agent} | {len(runs[agent])} | {episodes[-1]:.0f} | {mean_std(finals[agent])} | "
-                         f"{mean_std(final(success))} | {mean_std(rollout[:, -1])} | {reach_text} |")
+                         f"{mean_std(final(success))} | {mean_std(rollout[:, -1])} | "
+                         f"{mean_std(fresh) if fresh is not None else '–'} | {reach_text} |")
             for row, (values, label) in enumerate(((cost, "cost"), (success, "success (noise-free, share of conditions)"))):
                 ax = axes[row, col]
                 m, s = values.mean(0), values.std(0)
@@ -178,11 +216,19 @@ def report(env_ids: list[str]) -> None:
                      f"{finals['lqr_flm'].mean():.4g} | {'**met**' if ratio >= 5 else '**not met**'}: target {target:.4g}; "
                      f"PI2 {reach['pi2']:.0f}, PILQR {reach['pilqr']:.0f} episodes/cond → {ratio:.1f}× |")
     if "gps/Plug-v0" in present:
-        rollout = {a: curve(load_runs("gps/Plug-v0", a), "sample_success")[1][:, -1] for a in ("pilqr", "lqr_flm")}
+        # at convergence: the final controllers' fresh rollouts where measured, else the last iteration's samples
+        rollout, measure = {}, {}
+        for a in ("pilqr", "lqr_flm"):
+            fresh = final_rollout_success("gps/Plug-v0", a)
+            rollout[a] = fresh if fresh is not None else curve(load_runs("gps/Plug-v0", a), "sample_success")[1][:, -1]
+            measure[a] = (f"final controllers, {FINAL_ROLLOUTS} noisy rollouts per condition" if fresh is not None
+                          else "last iteration's rollouts")
         met = bool(np.all(rollout["pilqr"] == 1.0))
-        lines += ["", "| Plug: PILQR's rollout success at the end is 100 % | LQR-FLM beside it |", "|---|---|",
+        lines += ["", "| Plug: PILQR's rollout success at convergence is 100 % | LQR-FLM beside it |", "|---|---|",
                   f"| {'**met**' if met else '**not met**'}: {mean_std(rollout['pilqr'])} (per seed "
-                  f"{', '.join(f'{v:.2f}' for v in rollout['pilqr'])}) | {mean_std(rollout['lqr_flm'])} |"]
+                  f"{', '.join(f'{v:.2f}' for v in rollout['pilqr'])}; {measure['pilqr']}) | "
+                  f"{mean_std(rollout['lqr_flm'])} (per seed {', '.join(f'{v:.2f}' for v in rollout['lqr_flm'])}; "
+                  f"{measure['lqr_flm']}) |"]
     lines += ["", "PI2's final cost is what it reaches within its budget (the episodes/cond column), not a converged "
               "value: on these machines 5 seeds × 4 envs of PI2 took most of the session."]
     (ROOT / "results" / "pilqr.md").write_text("\n".join(lines) + "\n")

@@ -49,9 +49,10 @@ gps/PointMassWall-v0:
   init_var: 4.0               # the same exploration as PI2 and PILQR there
 
 # PILQR's tasks (results/pilqr.md): the defaults, 20 iterations.
+# 80 iterations, as PILQR's Plug entry, so that both are compared at convergence (at 20 the cost still fell).
 gps/Plug-v0:
   <<: *lqr-flm-defaults
-  n_timesteps: 40000
+  n_timesteps: 160000         # 80 iterations
 
 gps/Pusher-v0:
   <<: *lqr-flm-defaults

@@ -37,8 +37,11 @@ gps/DoubleIntegrator-v0:
   n_timesteps: 80000
   num_samples: 10
 
+# Run to convergence (80 iterations): the Plug target is the success rate *at convergence*. At 20 iterations the
+# exploration covariance is still falling ~12 % per iteration and the rollouts' success still rising (0.76-0.90).
 gps/Plug-v0:
   <<: *pilqr-defaults
+  n_timesteps: 640000         # 80 iterations
 
 gps/Pusher-v0:
   <<: *pilqr-defaults

@@ -1,0 +1,70 @@
+"""scripts/bench_pilqr.py: the final controllers' noisy rollouts and how the report reads them."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs  # noqa: F401
+from gps_agents import LQRFLM
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+import bench_pilqr
+
+ENV = "gps/DoubleIntegrator-v0"
+
+
+@pytest.fixture(scope="module")
+def agent():
+    agent = LQRFLM(env=gym.make(ENV), seed=0, num_samples=5)
+    agent.learn(3 * agent.task.num_conditions * agent.num_samples * agent.task.horizon)
+    return agent
+
+
+def make_env():
+    return gym.make(ENV)
+
+
+def test_final_rollouts_are_seeded_and_count_every_condition(agent):
+    first = bench_pilqr.final_rollouts(agent, make_env, seed=3)
+    again = bench_pilqr.final_rollouts(agent, make_env, seed=3)
+    assert first == again
+    assert first["rollouts_per_condition"] == bench_pilqr.FINAL_ROLLOUTS
+    rates = np.array(first["per_condition_success"])
+    assert rates.shape == (agent.task.num_conditions,)
+    # each rate is a count over FINAL_ROLLOUTS episodes, and the overall rate is their mean
+    assert np.allclose(rates * bench_pilqr.FINAL_ROLLOUTS, np.round(rates * bench_pilqr.FINAL_ROLLOUTS))
+    assert first["rollout_success"] == pytest.approx(rates.mean())
+
+
+def test_final_rollouts_add_the_controllers_noise(agent):
+    """With the covariance scaled to zero the noisy rollouts are the noise-free ones; with it, the cost differs."""
+    noisy = bench_pilqr.final_rollouts(agent, make_env, seed=0)
+    saved = agent.policy.chol.clone()
+    try:
+        agent.policy.chol.zero_()
+        quiet = bench_pilqr.final_rollouts(agent, make_env, seed=0)
+    finally:
+        agent.policy.chol.copy_(saved)
+    deterministic = bench_pilqr.evaluate_conditions(agent, make_env, list(range(agent.task.num_conditions)))
+    assert quiet["cost_mean"] == pytest.approx(deterministic["cost_mean"], rel=1e-9)
+    assert quiet["per_condition_success"] == deterministic["per_condition_success"]
+    assert noisy["cost_mean"] != pytest.approx(quiet["cost_mean"], rel=1e-6)
+
+
+def test_report_reads_final_rollouts_only_when_every_seed_has_them(tmp_path, monkeypatch):
+    monkeypatch.setattr(bench_pilqr, "OUT", tmp_path)
+    folder = tmp_path / ENV.replace("/", "-")
+    folder.mkdir()
+    for seed in (0, 1):
+        (folder / f"pilqr_seed{seed}.csv").write_text("iteration\n1\n")
+    bench_pilqr.final_path(ENV, "pilqr", 0).write_text(json.dumps({"rollout_success": 0.5}))
+    assert bench_pilqr.final_rollout_success(ENV, "pilqr") is None
+    bench_pilqr.final_path(ENV, "pilqr", 1).write_text(json.dumps({"rollout_success": 1.0}))
+    assert bench_pilqr.final_rollout_success(ENV, "pilqr").tolist() == [0.5, 1.0]
+    assert bench_pilqr.final_rollout_success(ENV, "lqr_flm") is None
