@@ -7,7 +7,8 @@ Each variant is ``MDGPS`` with the env's entry of ``scripts/hyperparams/mdgps.ym
 updated by ``VARIANTS[<variant>]`` (below: the local update and its settings), the local update's own
 defaults otherwise: ``pilqr`` is PILQR-MDGPS with its own step rule (``res_percent``) and 20 samples,
 ``pilqr_n5`` PILQR-MDGPS with LQR-FLM-MDGPS's 5 smoothed samples and constant step; ``gps`` and ``gps_net40`` are
-``GPS`` with its entry of ``scripts/hyperparams/gps.yml`` (the latter with one hidden layer of 40). The budget is
+``GPS`` with its entry of ``scripts/hyperparams/gps.yml`` (the latter with one hidden layer of 40), and
+``lqr_flm_net40`` LQR-FLM-MDGPS with that one hidden layer of 40. The budget is
 ``--episodes`` per training condition. Every ``--eval-every`` episodes per condition the *deterministic network*
 (``predict``, the mean action) is evaluated on the training conditions and on the env's held-out test
 conditions (Reacher: 300 random targets; blind Insertion2D: the 5 inside the training square), one episode
@@ -36,7 +37,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
-from common import algos, load_hyperparams, write_report
+from common import algos, load_hyperparams, mean_std, write_report
 
 import envs  # noqa: F401  (registers gps/*)
 from gps_agents.evaluation import evaluate_conditions
@@ -54,6 +55,8 @@ VARIANTS = {
     # network (one hidden layer of 40), which did best on blind Insertion2D in exploratory runs
     "gps": {"algo": "gps"},
     "gps_net40": {"algo": "gps", "policy_kwargs": {"net_arch": [40]}},
+    # LQR-FLM-MDGPS with that small network too
+    "lqr_flm_net40": {"local": "lqr_flm", "policy_kwargs": {"net_arch": [40]}},
 }
 #: the held-out conditions scored, where not all: blind Insertion2D's target is the positions inside the training
 #: square (test:0-4, the centre and the edge midpoints; test:5-8 lie beyond it)
@@ -148,11 +151,6 @@ def episodes_to(rows: list[dict], threshold: float) -> float:
     """Episodes per condition at the first evaluation with held-out success ≥ ``threshold`` (inf if none)."""
     hit = [r["episodes_per_condition"] for r in rows if r["heldout_success"] >= threshold]
     return float(hit[0]) if hit else np.inf
-
-
-def mean_std(values) -> str:
-    values = np.asarray(values, dtype=float)
-    return f"{values.mean():.3g} ± {values.std():.2g}" if values.size else "—"
 
 
 def report(env_id: str, threshold: float) -> None:

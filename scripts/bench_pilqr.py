@@ -32,7 +32,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from common import algos, load_hyperparams
+from common import algos, load_hyperparams, mean_std
 
 import envs  # noqa: F401  (registers gps/*)
 from gps_agents.evaluation import evaluate_conditions
@@ -148,11 +148,6 @@ def final(values: np.ndarray) -> np.ndarray:
 def episodes_to_reach(episodes: np.ndarray, mean_curve: np.ndarray, target: float) -> float:
     hit = np.flatnonzero(mean_curve <= target)
     return float(episodes[hit[0]]) if hit.size else np.inf
-
-
-def mean_std(values) -> str:
-    values = np.asarray(values, dtype=float)
-    return f"{values.mean():.3g} ± {values.std():.2g}"
 
 
 def report(env_ids: list[str]) -> None:

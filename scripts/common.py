@@ -20,6 +20,7 @@ from typing import Any
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering for the MuJoCo envs; set before mujoco loads
 
 import gymnasium as gym
+import numpy as np
 import yaml
 
 import envs  # registers the gps/* ids (used below too)
@@ -293,3 +294,15 @@ def write_report(path: str | Path, generated: str) -> None:
         if start is not None:
             notes = old[start:]
     path.write_text(generated.rstrip("\n") + "\n" + ("\n" + notes if notes else ""))
+
+
+def mean_std(values, digits: int = 3) -> str:
+    """``"mean ± std"`` of the finite values (``"n/a"`` if none); identical values print ``± 0``, not roundoff."""
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return "n/a"
+    mean, std = values.mean(), values.std()
+    if std <= 1e-12 * max(1.0, abs(mean)):  # identical seeds: no roundoff "± 1.4e-17"
+        std = 0.0
+    return f"{mean:.{digits}g} ± {std:.2g}"

@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from common import ScriptError, env_folder_name
+from common import ScriptError, env_folder_name, mean_std
 from plot import plot_benchmark_curves
 
 from bench_grid.grid import Grid, display_path
@@ -153,16 +153,6 @@ def ratio_text(value: float, kind: str) -> str:
         return "n/a"
     text = "∞" if math.isinf(value) else f"{value:.3g}×"
     return text if kind == "=" else f"{kind} {text}"
-
-
-def mean_std(values: np.ndarray, digits: int = 3) -> str:
-    values = values[np.isfinite(values)]
-    if values.size == 0:
-        return "n/a"
-    mean, std = values.mean(), values.std()
-    if std <= 1e-12 * max(1.0, abs(mean)):  # identical seeds: no roundoff "± 1.4e-17"
-        std = 0.0
-    return f"{mean:.{digits}g} ± {std:.2g}"
 
 
 def collect(grid: Grid, out: Path) -> dict[str, list[MethodSummary]]:
