@@ -10,6 +10,7 @@ from gps_agents import LQRFLM, PILQR
 from gps_agents.algorithms.pilqr import horizon_schedule
 from gps_agents.dynamics import LinearGaussianDynamics
 from gps_agents.linear_gaussian import LinearGaussianController
+from gps_agents.local.kl_step import PDSearchError
 from gps_agents.local.per_step_kl import per_step_backward, per_step_kl_step
 from gps_agents.local.pi2 import noise_weighted_controller
 from gps_agents.local.residual import residual_ratio
@@ -39,6 +40,24 @@ def test_per_step_search_meets_every_kl_bound():
     assert result.converged.all()
     assert np.all(np.abs(result.kl - epsilon) < 0.1 * epsilon)
     assert np.all(result.passes < 240)
+
+
+def test_per_step_search_keeps_the_anchor_of_a_condition_without_pd_solution_only_if_asked():
+    dynamics, C, c, anchor, rng = random_problem()
+    epsilon = rng.uniform(0.02, 0.5, size=(2, 40))
+    C = C.copy()
+    C[1, 25] = np.nan  # condition 1 can have no positive-definite solution at step 25, whatever η
+    with pytest.raises(PDSearchError, match="Condition 1"):
+        per_step_kl_step(anchor, dynamics, C, c, epsilon, np.ones((2, 40)))
+    result = per_step_kl_step(anchor, dynamics, C, c, epsilon, np.ones((2, 40)), keep_if_no_pd=True)
+    alone = per_step_kl_step(anchor[[0]], dynamics[:1], C[[0]], c[[0]], epsilon[[0]], np.ones((1, 40)))
+    np.testing.assert_array_equal(result.converged, [True, False])
+    np.testing.assert_array_equal(result.controller.K[1], anchor.K[1])  # the η → ∞ limit
+    np.testing.assert_array_equal(result.controller.cov[1], anchor.cov[1])
+    assert np.all(result.kl[1] == 0.0) and np.all(result.eta[1] == 1e16)
+    # the other condition is searched as it would be on its own
+    np.testing.assert_allclose(result.controller.K[0], alone.controller.K[0], rtol=1e-12, atol=1e-12)
+    assert np.all(np.abs(result.kl[0] - epsilon[0]) < 0.1 * epsilon[0])
 
 
 def test_per_step_backward_limits_are_the_anchor_and_the_lqr_optimum():

@@ -368,11 +368,13 @@ class MDGPS(LQRFLM):
                                                    self.min_mult_schedule, self.max_mult_schedule, h["cons_per_step"])
         epsilon = self.kl_schedule * self.step_mult
 
-        def step_fn(a, idx):
+        def step_fn(a, idx, keep_if_no_pd=False):
             return lqr_step(a, [dynamics[i] for i in idx], QuadraticCost(*(part[idx] for part in cost)), epsilon[idx],
-                            self.eta[idx], h["cons_per_step"], self.iteration)[0]
+                            self.eta[idx], h["cons_per_step"], self.iteration, keep_if_no_pd)[0]
 
-        step, fell_back, _ = anchored_step(step_fn, anchor, sampler)
+        # as in the LQR-FLM C-step: no PD step around either anchor keeps the sampling controllers' LQR half
+        step, fell_back, kept = anchored_step(step_fn, anchor, sampler,
+                                              keep_step=lambda a, idx: step_fn(a, idx, keep_if_no_pd=True))
         kl_total = step.kl.sum(-1) if h["cons_per_step"] else step.kl
         self.eta = step.eta
         new, temperatures, weights_kl = residual_pi2(step.controller, samples.cost, residual, samples.noise,
@@ -381,7 +383,7 @@ class MDGPS(LQRFLM):
                      "train/residual_ratio": float(np.mean(ratio[:, 0])),
                      "train/eta": float(10 ** np.mean(np.log10(step.eta))),
                      "train/eta_converged": float(np.mean(step.converged)),
-                     "train/anchor_fallbacks": float(fell_back.sum()),
+                     "train/anchor_fallbacks": float(fell_back.sum()), "train/controllers_kept": float(kept.sum()),
                      "train/temperature": float(np.mean(temperatures)), "train/weights_kl": float(np.mean(weights_kl))}
 
     def _c_step_pi2(self, samples, sampler, anchor, dynamics, cost):

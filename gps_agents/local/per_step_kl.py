@@ -70,7 +70,7 @@ def per_step_backward(F: np.ndarray, f: np.ndarray, C: np.ndarray, c: np.ndarray
 def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussianDynamics], C: np.ndarray,
                      c: np.ndarray, epsilon: np.ndarray, eta0: np.ndarray, min_eta: float = 1e-8, max_eta: float = 1e16,
                      bisection_rounds: int = 20, adam_steps: int = 200, adam_lr: float = 0.1, del0: float = 1e-4,
-                     tol: float = 0.1, iteration: int | None = None) -> PerStepKLResult:
+                     tol: float = 0.1, iteration: int | None = None, keep_if_no_pd: bool = False) -> PerStepKLResult:
     """One per-step-KL LQR update of M controllers.
 
     :param prev: anchors p̄ ``(M, T, ...)``.
@@ -87,7 +87,11 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
     :param del0: first increment of η_t when Λ_t is not positive definite.
     :param tol: relative tolerance on every KL_t.
     :param iteration: the algorithm's iteration, for error messages.
-    :raises PDSearchError: naming the condition and step if no η_t ≤ ``max_eta`` gives a PD solution.
+    :param keep_if_no_pd: where no η_t ≤ ``max_eta`` gives a PD solution, return that condition's anchor unchanged
+        (the step's limit as every η_t → ∞; KL 0, not converged) instead of raising, as
+        :func:`~gps_agents.local.kl_step.kl_constrained_step` does; the other conditions are searched as usual.
+    :raises PDSearchError: naming the condition and step if no η_t ≤ ``max_eta`` gives a PD solution (unless
+        ``keep_if_no_pd``).
     """
     F, f, D, x0_mean, x0_cov = stack_dynamics(dynamics)
     M, T = epsilon.shape
@@ -97,13 +101,14 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
     lo, hi = np.full((M, T), min_eta), np.full((M, T), max_eta)
     passes = np.zeros(M, dtype=np.int64)
     delta = np.maximum(del0, 0.1 * eta)
+    kept = np.zeros(M, dtype=bool)  #: conditions given up on (keep_if_no_pd): they return their anchor
 
     def evaluate(eta):
         """Backward (with the PD fix) and forward pass at η; returns the controller, η used and KL_t."""
         while True:
             new, failed_step = per_step_backward(F, f, C, c, prev, eta, log_quadratic)
             passes[:] += 1
-            bad = np.flatnonzero(failed_step >= 0)
+            bad = np.flatnonzero((failed_step >= 0) & ~kept)
             if bad.size == 0:
                 break
             eta = eta.copy()
@@ -116,15 +121,19 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
                 eta[m, t:] = np.minimum(eta[m, t:] + delta[m, t:], max_eta)
                 delta[m, t:] = np.minimum(2.0 * delta[m, t:], max_eta)
             over = eta[bad, t_bad] >= max_eta
-            if over.any():
+            if over.any() and keep_if_no_pd:
+                kept[bad[over]] = True
+            elif over.any():
                 m, t = int(bad[over][0]), int(t_bad[over][0])
                 where = f" at iteration {iteration}" if iteration is not None else ""
                 raise PDSearchError(f"Condition {m}{where}: no positive-definite per-step LQR solution at step {t} "
                                     f"even for η = {max_eta:g}; check the cost and the fitted dynamics for NaN/Inf.")
+        for name in ("K", "k", "cov", "chol", "precision"):  # a kept condition is its anchor
+            getattr(new, name)[kept] = getattr(prev, name)[kept]
         marginals = state_marginals(new, F, f, D, x0_mean, x0_cov)
         kl = trajectory_kl(new, prev, marginals)
         # remember each condition's boldest iterate that keeps every step within its bound
-        feasible = np.all(kl <= (1 + tol) * epsilon, axis=1) & (kl.sum(1) > safe_kl)
+        feasible = np.all(kl <= (1 + tol) * epsilon, axis=1) & (kl.sum(1) > safe_kl) & ~kept
         for name in ("K", "k", "cov", "chol", "precision"):
             getattr(safe, name)[feasible] = getattr(new, name)[feasible]
         safe_kl[feasible], safe_eta[feasible] = kl[feasible].sum(1), eta[feasible]
@@ -134,7 +143,7 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
         con = kl - epsilon
         ok = np.abs(con) < tol * epsilon
         inactive = (con < 0) & (eta <= min_eta * (1 + 1e-12))
-        return con, ok | inactive
+        return con, ok | inactive | kept[:, None]  # nothing left to search where a condition is kept
 
     safe, safe_kl, safe_eta = prev.copy(), np.zeros(M), eta.copy()  # the anchor itself is always feasible
     new, eta, kl = evaluate(eta)
@@ -153,12 +162,15 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
     if not ok.all():
         new, eta, kl, con, ok = _adam_refine(evaluate, status, new, eta, kl, con, ok, epsilon, min_eta, max_eta,
                                              adam_steps, adam_lr)
-    converged = ok.all(axis=1)
-    if not converged.all():
+    converged = ok.all(axis=1) & ~kept
+    for name in ("K", "k", "cov", "chol", "precision"):
+        getattr(new, name)[kept] = getattr(prev, name)[kept]
+    eta[kept], kl[kept] = max_eta, 0.0
+    if not (converged | kept).all():
         # an unconverged search can end far outside the bounds (on a fitted model whose closed loop is unstable,
         # the state marginals and with them KL_t explode: 1.7e8 nats on Insertion2D): take the boldest
         # feasible iterate seen instead, or the anchor, and let the next iteration try again
-        bad = ~converged
+        bad = ~converged & ~kept
         for name in ("K", "k", "cov", "chol", "precision"):
             getattr(new, name)[bad] = getattr(safe, name)[bad]
         eta[bad] = safe_eta[bad]

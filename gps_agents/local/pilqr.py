@@ -34,8 +34,8 @@ def model_residual(sampler: LinearGaussianController, dynamics: list[LinearGauss
 
 
 def lqr_step(anchor: LinearGaussianController, dynamics: list[LinearGaussianDynamics], cost: QuadraticCost,
-             epsilon: np.ndarray, eta: np.ndarray, cons_per_step: bool, iteration: int | None = None
-             ) -> tuple[KLStepResult | PerStepKLResult, np.ndarray]:
+             epsilon: np.ndarray, eta: np.ndarray, cons_per_step: bool, iteration: int | None = None,
+             keep_if_no_pd: bool = False) -> tuple[KLStepResult | PerStepKLResult, np.ndarray]:
     """The LQR half: one KL bound per time step, or one Σ_t ε_t for the trajectory (LQR-FLM's global step).
 
     :param anchor: p̄, the controllers the step stays close to ``(M, T, ...)``.
@@ -45,12 +45,15 @@ def lqr_step(anchor: LinearGaussianController, dynamics: list[LinearGaussianDyna
     :param eta: warm starts, ``(M, T)`` per step or ``(M,)`` global.
     :param cons_per_step: one bound per step.
     :param iteration: the algorithm's iteration, for error messages.
+    :param keep_if_no_pd: a condition with no PD solution for any η keeps its anchor instead of raising.
     :returns: the search's result and each condition's total KL ``(M,)``.
     """
     if cons_per_step:
-        step = per_step_kl_step(anchor, dynamics, cost.Cm, cost.cv, epsilon, eta, iteration=iteration)
+        step = per_step_kl_step(anchor, dynamics, cost.Cm, cost.cv, epsilon, eta, iteration=iteration,
+                                keep_if_no_pd=keep_if_no_pd)
         return step, step.kl.sum(-1)
-    step = kl_constrained_step(anchor, dynamics, cost.Cm, cost.cv, epsilon.sum(-1), eta, iteration=iteration)
+    step = kl_constrained_step(anchor, dynamics, cost.Cm, cost.cv, epsilon.sum(-1), eta, iteration=iteration,
+                               keep_if_no_pd=keep_if_no_pd)
     return step, step.kl
 
 
