@@ -35,7 +35,8 @@ gps/Reacher-v0:
 # (λ grew to 1.2 on average: the blind network cannot follow four controllers), 2/4 and 3/9 with badmm (MDGPS's
 # smoke run, mdgps.yml: 1/4 and 5/9). Measured over 3 seeds (30 iterations, scripts/bench_mdgps.py --env
 # gps/Insertion2D-v0 --variants gps gps_net40): 0.44 +- 0.08 of the 5 held-out positions inside the training square
-# with this entry, 0.73 +- 0.09 with policy_kwargs net_arch [40] (results/mdgps_Insertion2D-v0.md).
+# with this entry; with policy_kwargs net_arch [40] 0.75 +- 0.03 over 5 seeds of 60 iterations
+# (results/mdgps_Insertion2D-v0.md).
 gps/Insertion2D-v0:
   <<: *gps-defaults
   n_timesteps: 40000            # 20 iterations

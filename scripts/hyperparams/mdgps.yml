@@ -41,7 +41,8 @@ gps/Reacher-v0:
 # minimum by then; the const rule was erratic there: 1/4, 5/9 with a policy KL of 779 nats at the end).
 # PILQR-MDGPS with the state observation (10 samples, 9 iterations): 3/4 and 7/9. Measured over 3 seeds (30
 # iterations, scripts/bench_mdgps.py --env gps/Insertion2D-v0): 0.67 +- 0.19 of the 5 held-out positions inside the
-# training square, 0.42 of the training ones (results/mdgps_Insertion2D-v0.md).
+# training square, 0.42 of the training ones; with policy_kwargs net_arch [40] 0.75 +- 0.07 over 5 seeds of 60
+# iterations, 0.8 on every seed at 30 (results/mdgps_Insertion2D-v0.md).
 gps/Insertion2D-v0:
   <<: *mdgps-defaults
   n_timesteps: 40000            # 20 iterations
