@@ -6,7 +6,8 @@
 Each variant is ``MDGPS`` with the env's entry of ``scripts/hyperparams/mdgps.yml`` (its ``env_kwargs`` too)
 updated by ``VARIANTS[<variant>]`` (below: the local update and its settings), the local update's own
 defaults otherwise: ``pilqr`` is PILQR-MDGPS with its own step rule (``res_percent``) and 20 samples,
-``pilqr_n5`` PILQR-MDGPS with LQR-FLM-MDGPS's 5 smoothed samples and constant step; ``gps`` and ``gps_net40`` are
+``pilqr_n5`` PILQR-MDGPS with LQR-FLM-MDGPS's 5 smoothed samples and constant step (``pilqr_n5_d10``: with the
+original PILQR tasks' covariance damping 10; ``pilqr_n5_d10_kl05``: and PI2's KL threshold 0.5); ``gps`` and ``gps_net40`` are
 ``GPS`` with its entry of ``scripts/hyperparams/gps.yml`` (the latter with one hidden layer of 40), and
 ``lqr_flm_net40`` LQR-FLM-MDGPS with that one hidden layer of 40. The budget is
 ``--episodes`` per training condition. Every ``--eval-every`` episodes per condition the *deterministic network*
@@ -51,6 +52,14 @@ VARIANTS = {
     "lqr_flm": {"local": "lqr_flm"},
     "pi2": {"local": "pi2"},
     "pilqr_n5": {"local": "pilqr", "num_samples": 5, "step_rule": "const", "smooth_noise": True},
+    # the same with the covariance damping of the original's PILQR task configs (pusher, door: d = 10), which slows
+    # the PI2 half's covariance shrinking (Σ ← m^(1/d) Σ_old)
+    "pilqr_n5_d10": {"local": "pilqr", "num_samples": 5, "step_rule": "const", "smooth_noise": True,
+                     "covariance_damping": 10.0},
+    # and with PI2's KL threshold scaled to 5 samples: 1 nat of 20 samples' log 20 = 3.0 is a third of the most the
+    # weights can carry; the same share of log 5 = 1.6 is 0.5 nats (the original's door config also uses 0.5)
+    "pilqr_n5_d10_kl05": {"local": "pilqr", "num_samples": 5, "step_rule": "const", "smooth_noise": True,
+                          "covariance_damping": 10.0, "kl_threshold": 0.5},
     # GPS (Levine & Abbeel 2014) from scripts/hyperparams/gps.yml: as the env entry, and with GPS 2014's small
     # network (one hidden layer of 40), which did best on blind Insertion2D in exploratory runs
     "gps": {"algo": "gps"},
