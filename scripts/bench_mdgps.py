@@ -18,7 +18,7 @@ every evaluation; a finished run is skipped and an unfinished one is rerun from 
 
 Report (``results/mdgps.md`` and ``.png`` for Reacher, ``results/mdgps_<env>.md`` and ``.png`` otherwise), mean ± std
 over seeds:
-* episodes per condition to the threshold (``--threshold``: 0.9, on Insertion2D 0.8): per seed, the first
+* episodes per condition to the threshold (``--threshold``: 0.9, on Insertion2D and Door 0.8): per seed, the first
   evaluation whose held-out success is at or above it (runs that never get there are listed as such);
 * the same to 50 % held-out success (a comparison where the threshold is not reached);
 * final held-out success: each seed's mean over its last 3 evaluations;
@@ -60,6 +60,16 @@ VARIANTS = {
     # weights can carry; the same share of log 5 = 1.6 is 0.5 nats (the original's door config also uses 0.5)
     "pilqr_n5_d10_kl05": {"local": "pilqr", "num_samples": 5, "step_rule": "const", "smooth_noise": True,
                           "covariance_damping": 10.0, "kl_threshold": 0.5},
+    # PILQR-MDGPS with the original's door settings (mjc_door_opening_pilqr: covariance damping 10, PI2 KL threshold
+    # 0.5, initial variance 10), with PILQR's own step rule and with the door config's constant one
+    "door_pilqr": {"local": "pilqr", "step_rule": "res_percent", "covariance_damping": 10.0, "kl_threshold": 0.5,
+                   "init_var": 10.0},
+    "door_pilqr_const": {"local": "pilqr", "step_rule": "const", "covariance_damping": 10.0, "kl_threshold": 0.5,
+                         "init_var": 10.0},
+    # and the door config's network: two hidden layers of 100, 4000 Adam steps per fit
+    "door_pilqr_net100": {"local": "pilqr", "step_rule": "res_percent", "covariance_damping": 10.0,
+                          "kl_threshold": 0.5, "init_var": 10.0,
+                          "policy_kwargs": {"net_arch": [100, 100], "iterations": 4000}},
     # GPS (Levine & Abbeel 2014) from scripts/hyperparams/gps.yml: as the env entry, and with GPS 2014's small
     # network (one hidden layer of 40), which did best on blind Insertion2D in exploratory runs
     "gps": {"algo": "gps"},
@@ -73,10 +83,11 @@ HELD_OUT = {"gps/Insertion2D-v0": [0, 1, 2, 3, 4]}
 #: the report's file name per env (others: mdgps_<env>.md and .png)
 REPORTS = {"gps/Reacher-v0": "mdgps"}
 #: the held-out success of episodes-to-threshold per env (the issue's targets; others 0.9)
-THRESHOLDS = {"gps/Insertion2D-v0": 0.8}
+THRESHOLDS = {"gps/Insertion2D-v0": 0.8, "gps/Door-v0": 0.8}
 FIELDS = ["iteration", "episodes_per_condition", "env_steps", "heldout_success", "heldout_cost", "train_success",
           "train_cost", "sample_success", "policy_kl", "kl", "step_mult", "wall_s"]
 FINAL_WINDOW = 3
+EVAL_EVERY = 20  #: default spacing of the evaluations [episodes per condition]
 
 
 def run_path(env_id: str, variant: str, seed: int) -> Path:
@@ -181,8 +192,9 @@ def report(env_id: str, threshold: float) -> None:
         if runs[v]:
             episodes = int(max(r[-1]["episodes_per_condition"] for r in runs[v].values()))
             seeds = " ".join(str(s) for s in sorted(runs[v]))
+            every = int(min(r[0]["episodes_per_condition"] for r in runs[v].values()))  # the first evaluation
             lines.append(f"MUJOCO_GL=egl .venv/bin/python scripts/bench_mdgps.py --env {env_id} --variants {v} "
-                         f"--seeds {seeds} --episodes {episodes}")
+                         f"--seeds {seeds} --episodes {episodes}" + (f" --eval-every {every}" if every != EVAL_EVERY else ""))
     lines += [f"MUJOCO_GL=egl .venv/bin/python scripts/bench_mdgps.py --env {env_id} --report", "```", "",
               f"Env kwargs {hyperparams.get('env_kwargs') or {}}: {M} training conditions, {n_test} held-out ones{scored}. "
               f"*held-out success*: share of the {n_test} held-out conditions on which the deterministic network "
@@ -239,9 +251,10 @@ def main(argv=None) -> int:
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--episodes", type=int, default=600, help="budget: episodes per training condition")
-    parser.add_argument("--eval-every", type=int, default=20, help="evaluate every this many episodes per condition")
+    parser.add_argument("--eval-every", type=int, default=EVAL_EVERY,
+                        help="evaluate every this many episodes per condition")
     parser.add_argument("--threshold", type=float, default=None,
-                        help="held-out success of episodes-to-threshold (default: 0.8 on Insertion2D, else 0.9)")
+                        help="held-out success of episodes-to-threshold (default: 0.8 on Insertion2D and Door, else 0.9)")
     parser.add_argument("--report", action="store_true", help="only write the table and the figure")
     args = parser.parse_args(argv)
     if not args.report:

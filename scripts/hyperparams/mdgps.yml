@@ -50,6 +50,9 @@ gps/Insertion2D-v0:
     observation: blind
 
 # PR2-style arm opens a door; the policy sees the arm's joints (and the hinge) only, not the base offset.
+# PILQR-MDGPS with the original door config's settings (scripts/bench_mdgps.py --env gps/Door-v0 --variants
+# door_pilqr): 1 of 3 seeds opens the door from 4/4 training and 8-9/9 held-out positions from 640 episodes per
+# condition on; the other two never do within 1000 (results/mdgps_Door-v0.md).
 gps/Door-v0:
   <<: *mdgps-defaults
   n_timesteps: 40000            # 20 iterations of 5 x 4 x 100 (lqr_flm)
