@@ -71,8 +71,10 @@ def test_default_policy_argument(case):
 
 def test_an_env_in_the_policy_place_is_refused_clearly(case):
     cls, env_id, kwargs, _ = case
-    with pytest.raises(TypeError, match=r"first argument is the policy.*env=env"):
+    with pytest.raises(TypeError, match=r"first argument is the policy.*env=env") as error:
         cls(gym.make(env_id), **kwargs)
+    alias = str(error.value).split(f"{cls.__name__}('")[1].split("'")[0]
+    assert cls(alias, gym.make(env_id), **kwargs).policy is not None  # the suggested call works
 
 
 def observations(env_id, n=6, seed=1):

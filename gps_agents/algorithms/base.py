@@ -87,9 +87,9 @@ class TrajectoryAlgorithm(BaseAlgorithm):
         _init_setup_model: bool = True,
     ) -> None:
         if isinstance(policy, (gym.Env, VecEnv)):
-            name = type(self).__name__
+            name, alias = type(self).__name__, next(iter(self.policy_aliases))
             raise TypeError(f"{name}'s first argument is the policy, but an env was passed there; pass the env by "
-                            f"name, {name}(env=env), or after the policy, {name}('TVLGPolicy', env).")
+                            f"name, {name}(env=env), or after the policy, {name}('{alias}', env).")
         if isinstance(env, str):
             env = gym.make(env)
         check_action_space(env)
