@@ -54,7 +54,7 @@ def test_per_step_search_keeps_the_anchor_of_a_condition_without_pd_solution_onl
     np.testing.assert_array_equal(result.converged, [True, False])
     np.testing.assert_array_equal(result.controller.K[1], anchor.K[1])  # the η → ∞ limit
     np.testing.assert_array_equal(result.controller.cov[1], anchor.cov[1])
-    assert np.all(result.kl[1] == 0.0) and np.all(result.eta[1] == 1e16)
+    assert np.all(result.kl[1] == 0.0) and np.all(result.eta[1] == 1.0)  # its warm start, for the next search
     # the other condition is searched as it would be on its own
     np.testing.assert_allclose(result.controller.K[0], alone.controller.K[0], rtol=1e-12, atol=1e-12)
     assert np.all(np.abs(result.kl[0] - epsilon[0]) < 0.1 * epsilon[0])

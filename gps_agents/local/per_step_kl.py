@@ -90,6 +90,8 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
     :param keep_if_no_pd: where no η_t ≤ ``max_eta`` gives a PD solution, return that condition's anchor unchanged
         (the step's limit as every η_t → ∞; KL 0, not converged) instead of raising, as
         :func:`~gps_agents.local.kl_step.kl_constrained_step` does; the other conditions are searched as usual.
+        Its η comes back as the warm start it came in with, not ``max_eta``: the PD fix's first increment is
+        0.1 η, so a warm start at ``max_eta`` would give up again after a few failures.
     :raises PDSearchError: naming the condition and step if no η_t ≤ ``max_eta`` gives a PD solution (unless
         ``keep_if_no_pd``).
     """
@@ -165,7 +167,7 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
     converged = ok.all(axis=1) & ~kept
     for name in ("K", "k", "cov", "chol", "precision"):
         getattr(new, name)[kept] = getattr(prev, name)[kept]
-    eta[kept], kl[kept] = max_eta, 0.0
+    eta[kept], kl[kept] = np.clip(np.asarray(eta0, dtype=np.float64), min_eta, max_eta)[kept], 0.0
     if not (converged | kept).all():
         # an unconverged search can end far outside the bounds (on a fitted model whose closed loop is unstable,
         # the state marginals and with them KL_t explode: 1.7e8 nats on Insertion2D): take the boldest
