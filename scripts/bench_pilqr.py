@@ -10,7 +10,9 @@ training): *cost* below is their mean episode cost, *success* the share of condi
 *sample success* is the share of that iteration's exploration rollouts that succeed. One CSV per
 (env, agent, seed) under ``results/pilqr/``; finished runs are skipped, so an interrupted benchmark resumes.
 At the end of a run the final controllers are also rolled out ``FINAL_ROLLOUTS`` times from each training
-condition *with* their exploration noise (``predict(deterministic=False)``, torch seeded with the run's seed):
+condition *with* their exploration noise, drawn as the agent draws it in training (smoothed in time where the
+agent's ``smooth_noise`` is on, as LQR-FLM's default), through the training sampler, from a generator seeded
+with the run's seed:
 the share that succeeds is the *final rollout success*, written beside the CSV as ``<agent>_seed<k>_final.json``.
 It is the success rate at convergence that the Plug target asks for, measured on fresh rollouts of the
 controllers that training ends with (the last iteration's samples come from the controllers before it).
@@ -54,15 +56,36 @@ def final_path(env_id: str, agent: str, seed: int) -> Path:
     return run_path(env_id, agent, seed).with_name(f"{agent}_seed{seed}_final.json")
 
 
-def final_rollouts(agent, make_env, seed: int) -> dict:
-    """Roll the final controllers out FINAL_ROLLOUTS times per training condition, noise included."""
-    import torch as th
+def final_rollouts(agent, seed: int) -> dict:
+    """Roll the final controllers out FINAL_ROLLOUTS times per training condition with the agent's own exploration
+    noise (smoothed in time where the agent smooths it), through the sampler training uses."""
+    from stable_baselines3.common.callbacks import BaseCallback
 
-    th.manual_seed(seed)
-    conditions = list(range(agent.task.num_conditions))
-    ev = evaluate_conditions(agent, make_env, conditions, episodes_per_condition=FINAL_ROLLOUTS, deterministic=False)
-    return {"rollouts_per_condition": FINAL_ROLLOUTS, "rollout_success": ev["success_rate"],
-            "per_condition_success": ev["per_condition_success"], "cost_mean": ev["cost_mean"]}
+    from gps_agents.noise import exploration_noise
+    from gps_agents.sampling import collect_samples
+
+    class Quiet(BaseCallback):
+        def _on_step(self) -> bool:
+            return True
+
+    task, ctrl, h = agent.task, agent.controllers, agent.hyper
+    rng = np.random.default_rng(seed)
+    shape = (task.num_conditions, FINAL_ROLLOUTS, task.horizon, task.action_dim)
+    noise = exploration_noise(rng, shape, h["smooth_noise"], h["smooth_noise_var"])
+
+    def act(cond, t, x, obs, eps):
+        return (np.einsum("nij,nj->ni", ctrl.K[cond, t], x) + ctrl.k[cond, t]
+                + np.einsum("nij,nj->ni", ctrl.chol[cond, t], eps))
+
+    callback = Quiet()
+    callback.init_callback(agent)
+    samples = collect_samples(agent, act, noise, callback,
+                              redraw=lambda _m: exploration_noise(rng, shape[2:], h["smooth_noise"],
+                                                                  h["smooth_noise_var"]))
+    per_condition = np.nanmean(samples.success, axis=1)
+    return {"rollouts_per_condition": FINAL_ROLLOUTS, "smooth_noise": bool(h["smooth_noise"]),
+            "rollout_success": float(per_condition.mean()), "per_condition_success": per_condition.tolist(),
+            "cost_mean": float(samples.total_cost().mean())}
 
 
 def run(env_id: str, agent_name: str, seed: int) -> Path:
@@ -100,7 +123,7 @@ def run(env_id: str, agent_name: str, seed: int) -> Path:
         print(f"  it {it:3d}: cost {r['cost']:9.3f} success {r['success']:.2f} sample success {r['sample_success']:.2f} "
               f"update {r['update_s']:.2f}s sample {r['sample_s']:.2f}s", flush=True)
     path.parent.mkdir(parents=True, exist_ok=True)
-    rollouts = final_rollouts(agent, lambda: gym.make(env_id, **env_kwargs), seed)
+    rollouts = final_rollouts(agent, seed)
     print(f"  final controllers, {FINAL_ROLLOUTS} noisy rollouts per condition: success "
           f"{rollouts['rollout_success']:.3f} {rollouts['per_condition_success']}", flush=True)
     final_path(env_id, agent_name, seed).write_text(json.dumps(rollouts, indent=1) + "\n")

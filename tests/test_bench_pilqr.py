@@ -12,6 +12,7 @@ import pytest
 
 import envs  # noqa: F401
 from gps_agents import LQRFLM
+from gps_agents.evaluation import evaluate_conditions
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
 import bench_pilqr
@@ -31,8 +32,8 @@ def make_env():
 
 
 def test_final_rollouts_are_seeded_and_count_every_condition(agent):
-    first = bench_pilqr.final_rollouts(agent, make_env, seed=3)
-    again = bench_pilqr.final_rollouts(agent, make_env, seed=3)
+    first = bench_pilqr.final_rollouts(agent, seed=3)
+    again = bench_pilqr.final_rollouts(agent, seed=3)
     assert first == again
     assert first["rollouts_per_condition"] == bench_pilqr.FINAL_ROLLOUTS
     rates = np.array(first["per_condition_success"])
@@ -42,19 +43,26 @@ def test_final_rollouts_are_seeded_and_count_every_condition(agent):
     assert first["rollout_success"] == pytest.approx(rates.mean())
 
 
-def test_final_rollouts_add_the_controllers_noise(agent):
-    """With the covariance scaled to zero the noisy rollouts are the noise-free ones; with it, the cost differs."""
-    noisy = bench_pilqr.final_rollouts(agent, make_env, seed=0)
-    saved = agent.policy.chol.clone()
+def test_final_rollouts_add_the_controllers_noise_as_training_draws_it(agent):
+    """Zero covariance gives the noise-free rollouts; the noise is smoothed in time exactly when the agent's is."""
+    noisy = bench_pilqr.final_rollouts(agent, seed=0)
+    assert noisy["smooth_noise"] is True  # LQR-FLM's default
+    saved = agent.controllers.chol.copy()
     try:
-        agent.policy.chol.zero_()
-        quiet = bench_pilqr.final_rollouts(agent, make_env, seed=0)
+        agent.controllers.chol[:] = 0.0
+        quiet = bench_pilqr.final_rollouts(agent, seed=0)
     finally:
-        agent.policy.chol.copy_(saved)
-    deterministic = bench_pilqr.evaluate_conditions(agent, make_env, list(range(agent.task.num_conditions)))
-    assert quiet["cost_mean"] == pytest.approx(deterministic["cost_mean"], rel=1e-9)
+        agent.controllers.chol[:] = saved
+    deterministic = evaluate_conditions(agent, make_env, list(range(agent.task.num_conditions)))
+    assert quiet["cost_mean"] == pytest.approx(deterministic["cost_mean"], rel=1e-6)  # its returns are float32
     assert quiet["per_condition_success"] == deterministic["per_condition_success"]
     assert noisy["cost_mean"] != pytest.approx(quiet["cost_mean"], rel=1e-6)
+    agent.hyper["smooth_noise"] = False
+    try:
+        white = bench_pilqr.final_rollouts(agent, seed=0)
+    finally:
+        agent.hyper["smooth_noise"] = True
+    assert white["smooth_noise"] is False and white["cost_mean"] != pytest.approx(noisy["cost_mean"], rel=1e-6)
 
 
 def test_report_reads_final_rollouts_only_when_every_seed_has_them(tmp_path, monkeypatch):
