@@ -22,7 +22,8 @@ over seeds:
   evaluation whose held-out success is at or above it (runs that never get there are listed as such);
 * the same to 50 % held-out success (a comparison where the threshold is not reached);
 * final held-out success: each seed's mean over its last 3 evaluations;
-* held-out success at the shortest budget among the variants run (the comparison at equal episodes).
+* held-out success at the shortest budget among the variants run (the comparison at equal episodes): each seed's
+  first evaluation at or after it.
 
 A hand-written section from a line starting with ``## Reading`` to the end of the file survives ``--report``.
 """
@@ -66,6 +67,9 @@ VARIANTS = {
                    "init_var": 10.0},
     "door_pilqr_const": {"local": "pilqr", "step_rule": "const", "covariance_damping": 10.0, "kl_threshold": 0.5,
                          "init_var": 10.0},
+    # and sampling from the network, as the door config does (sample_on_policy)
+    "door_pilqr_onpolicy": {"local": "pilqr", "step_rule": "res_percent", "covariance_damping": 10.0,
+                            "kl_threshold": 0.5, "init_var": 10.0, "sample_on_policy": True},
     # and the door config's network: two hidden layers of 100, 4000 Adam steps per fit
     "door_pilqr_net100": {"local": "pilqr", "step_rule": "res_percent", "covariance_damping": 10.0,
                           "kl_threshold": 0.5, "init_var": 10.0,
@@ -205,7 +209,7 @@ def report(env_id: str, threshold: float) -> None:
               "|---|---|---|---|---|---|---|---|"]
     budgets = [rows[-1]["episodes_per_condition"] for v in VARIANTS for rows in runs[v].values()]
     common = min(budgets) if budgets else 0
-    lines[-2] = lines[-2].replace("final train success |", f"final train success | held-out success at {common:.0f} "
+    lines[-2] = lines[-2].replace("final train success |", f"final train success | held-out success at the first evaluation ≥ {common:.0f} "
                                   "episodes/cond |")
     lines[-1] += "---|"
     fig, ax = plt.subplots(figsize=(6.5, 4.2))

@@ -42,7 +42,7 @@ gps/Reacher-v0:
 # PILQR-MDGPS with the state observation (10 samples, 9 iterations): 3/4 and 7/9. Measured over 3 seeds (30
 # iterations, scripts/bench_mdgps.py --env gps/Insertion2D-v0): 0.67 +- 0.19 of the 5 held-out positions inside the
 # training square, 0.42 of the training ones; with policy_kwargs net_arch [40] 0.75 +- 0.07 over 5 seeds of 60
-# iterations, 0.8 on every seed at 30 (results/mdgps_Insertion2D-v0.md).
+# iterations, 0.8 on every seed at 28 and 32 (results/mdgps_Insertion2D-v0.md).
 gps/Insertion2D-v0:
   <<: *mdgps-defaults
   n_timesteps: 40000            # 20 iterations
@@ -51,8 +51,8 @@ gps/Insertion2D-v0:
 
 # PR2-style arm opens a door; the policy sees the arm's joints (and the hinge) only, not the base offset.
 # PILQR-MDGPS with the original door config's settings (scripts/bench_mdgps.py --env gps/Door-v0 --variants
-# door_pilqr): 1 of 3 seeds opens the door from 4/4 training and 8-9/9 held-out positions from 640 episodes per
-# condition on; the other two never do within 1000 (results/mdgps_Door-v0.md).
+# door_pilqr door_pilqr_onpolicy ...): single evaluations open the door from 4/4 training and >= 8/9 held-out
+# positions on 4 of 9 runs, none holds it to the end of 1000 episodes per condition (results/mdgps_Door-v0.md).
 gps/Door-v0:
   <<: *mdgps-defaults
   n_timesteps: 40000            # 20 iterations of 5 x 4 x 100 (lqr_flm)
