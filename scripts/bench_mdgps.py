@@ -209,8 +209,8 @@ def report(env_id: str, threshold: float) -> None:
               "|---|---|---|---|---|---|---|---|"]
     budgets = [rows[-1]["episodes_per_condition"] for v in VARIANTS for rows in runs[v].values()]
     common = min(budgets) if budgets else 0
-    lines[-2] = lines[-2].replace("final train success |", f"final train success | held-out success at the first evaluation ≥ {common:.0f} "
-                                  "episodes/cond |")
+    lines[-2] = lines[-2].replace("final train success |", "final train success | held-out success at the first "
+                                  f"evaluation ≥ {common:.0f} episodes/cond |")
     lines[-1] += "---|"
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for v in VARIANTS:
