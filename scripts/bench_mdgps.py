@@ -70,6 +70,9 @@ VARIANTS = {
     # and sampling from the network, as the door config does (sample_on_policy)
     "door_pilqr_onpolicy": {"local": "pilqr", "step_rule": "res_percent", "covariance_damping": 10.0,
                             "kl_threshold": 0.5, "init_var": 10.0, "sample_on_policy": True},
+    # and with the step multiplier capped at 1 (PILQR's default lets res_percent grow it to 10 → 5)
+    "door_pilqr_mult1": {"local": "pilqr", "step_rule": "res_percent", "covariance_damping": 10.0,
+                         "kl_threshold": 0.5, "init_var": 10.0, "max_step_mult": 1.0},
     # and the door config's network: two hidden layers of 100, 4000 Adam steps per fit
     "door_pilqr_net100": {"local": "pilqr", "step_rule": "res_percent", "covariance_damping": 10.0,
                           "kl_threshold": 0.5, "init_var": 10.0,

@@ -52,7 +52,7 @@ gps/Insertion2D-v0:
 # PR2-style arm opens a door; the policy sees the arm's joints (and the hinge) only, not the base offset.
 # PILQR-MDGPS with the original door config's settings (scripts/bench_mdgps.py --env gps/Door-v0 --variants
 # door_pilqr door_pilqr_onpolicy ...): single evaluations open the door from 4/4 training and >= 8/9 held-out
-# positions on 4 of 9 runs, none holds it to the end of 1000 episodes per condition (results/mdgps_Door-v0.md).
+# positions on 6 of 12 runs, none holds it to the end of 1000 episodes per condition (results/mdgps_Door-v0.md).
 gps/Door-v0:
   <<: *mdgps-defaults
   n_timesteps: 40000            # 20 iterations of 5 x 4 x 100 (lqr_flm)
