@@ -92,7 +92,8 @@ REPORTS = {"gps/Reacher-v0": "mdgps"}
 #: the held-out success of episodes-to-threshold per env (the issue's targets; others 0.9)
 THRESHOLDS = {"gps/Insertion2D-v0": 0.8, "gps/Door-v0": 0.8}
 FIELDS = ["iteration", "episodes_per_condition", "env_steps", "heldout_success", "heldout_cost", "train_success",
-          "train_cost", "sample_success", "policy_kl", "kl", "step_mult", "wall_s"]
+          "train_cost", "sample_success", "policy_kl", "kl", "step_mult", "anchor_fallbacks", "controllers_kept",
+          "wall_s"]  # anchor_fallbacks, controllers_kept: per iteration (absent from older runs)
 FINAL_WINDOW = 3
 EVAL_EVERY = 20  #: default spacing of the evaluations [episodes per condition]
 
@@ -153,7 +154,8 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
                      "train_success": train["success_rate"], "train_cost": train["cost_mean"],
                      "sample_success": float(np.nanmean(agent.last_samples.success)),
                      "policy_kl": v.get("train/policy_kl"), "kl": v.get("train/kl"),
-                     "step_mult": v.get("train/step_mult"), "wall_s": round(time.time() - started, 1)})
+                     "step_mult": v.get("train/step_mult"), "anchor_fallbacks": v.get("train/anchor_fallbacks"),
+                     "controllers_kept": v.get("train/controllers_kept"), "wall_s": round(time.time() - started, 1)})
         r = rows[-1]
         print(f"  it {it:3d} ({it * N} episodes/cond): held-out {r['heldout_success']:.3f} train "
               f"{r['train_success']:.3f} rollouts {r['sample_success']:.2f} ({r['wall_s']:.0f} s)", flush=True)
