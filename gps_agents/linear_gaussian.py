@@ -99,6 +99,11 @@ class LinearGaussianController:
         return LinearGaussianController(self.K[index], self.k[index], self.cov[index], self.chol[index],
                                         self.precision[index])
 
+    def __setitem__(self, index, other: LinearGaussianController) -> None:
+        """Overwrite the selected batch entries with ``other``'s, e.g. ``new[bad] = safe[bad]``."""
+        for name in CONTROLLER_FIELDS:
+            getattr(self, name)[index] = getattr(other, name)
+
     def copy(self) -> LinearGaussianController:
         return LinearGaussianController(self.K.copy(), self.k.copy(), self.cov.copy(), self.chol.copy(),
                                         self.precision.copy())

@@ -22,6 +22,17 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 ControllerFn = Callable[[np.ndarray, int, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
+def linear_gaussian_actions(controllers) -> ControllerFn:
+    """The :data:`ControllerFn` of per-condition linear-Gaussian controllers ``(M, T, ...)``: each sub-env's
+    u = K_t x + k_t + L_t ε with its condition's arrays (indexed per step, no copy of the controllers)."""
+    K, k, chol = controllers.K, controllers.k, controllers.chol
+
+    def act(cond: np.ndarray, t: int, x: np.ndarray, obs: np.ndarray, eps: np.ndarray) -> np.ndarray:
+        return np.einsum("nij,nj->ni", K[cond, t], x) + k[cond, t] + np.einsum("nij,nj->ni", chol[cond, t], eps)
+
+    return act
+
+
 class SampleWarning(UserWarning):
     """A sample was dropped and drawn again."""
 

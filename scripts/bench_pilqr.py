@@ -62,24 +62,20 @@ def final_rollouts(agent, seed: int) -> dict:
     from stable_baselines3.common.callbacks import BaseCallback
 
     from gps_agents.noise import exploration_noise
-    from gps_agents.sampling import collect_samples
+    from gps_agents.sampling import collect_samples, linear_gaussian_actions
 
     class Quiet(BaseCallback):
         def _on_step(self) -> bool:
             return True
 
-    task, ctrl, h = agent.task, agent.controllers, agent.hyper
+    task, h = agent.task, agent.hyper
     rng = np.random.default_rng(seed)
     shape = (task.num_conditions, FINAL_ROLLOUTS, task.horizon, task.action_dim)
     noise = exploration_noise(rng, shape, h["smooth_noise"], h["smooth_noise_var"])
 
-    def act(cond, t, x, obs, eps):
-        return (np.einsum("nij,nj->ni", ctrl.K[cond, t], x) + ctrl.k[cond, t]
-                + np.einsum("nij,nj->ni", ctrl.chol[cond, t], eps))
-
     callback = Quiet()
     callback.init_callback(agent)
-    samples = collect_samples(agent, act, noise, callback,
+    samples = collect_samples(agent, linear_gaussian_actions(agent.controllers), noise, callback,
                               redraw=lambda _m: exploration_noise(rng, shape[2:], h["smooth_noise"],
                                                                   h["smooth_noise_var"]))
     per_condition = np.nanmean(samples.success, axis=1)

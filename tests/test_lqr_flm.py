@@ -149,6 +149,24 @@ def test_kl_step_can_keep_the_anchor_of_a_condition_without_pd_solution():
         assert kept.kl[m] == plain.kl[m] and kept.converged[m]
 
 
+def test_assigning_selected_conditions_replaces_all_five_arrays_there_only():
+    rng = np.random.default_rng(5)
+    a = LinearGaussianController.constant(4, 3, 2, variance=1.0)
+    a = LinearGaussianController(*(np.stack([x] * 3) for x in (a.K, a.k, a.cov, a.chol, a.precision)))
+    b = a.copy()
+    b.K += rng.standard_normal(b.K.shape)
+    b.k += 1.0
+    b.cov *= 4.0
+    b.chol *= 2.0
+    b.precision /= 4.0
+    before = a.copy()
+    mask = np.array([False, True, False])
+    a[mask] = b[mask]
+    for name in ("K", "k", "cov", "chol", "precision"):
+        np.testing.assert_array_equal(getattr(a, name)[1], getattr(b, name)[1])
+        np.testing.assert_array_equal(getattr(a, name)[[0, 2]], getattr(before, name)[[0, 2]])
+
+
 def test_quadratic_expansion_is_exact_for_a_quadratic_cost():
     rng = np.random.default_rng(7)
     env = gym.make("gps/DoubleIntegrator-v0").unwrapped

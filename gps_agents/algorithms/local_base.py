@@ -19,7 +19,7 @@ from gps_agents.algorithms.base import TrajectoryAlgorithm
 from gps_agents.linear_gaussian import LinearGaussianController, controller_arrays, controller_from_arrays
 from gps_agents.local.init import init_lqr, init_pd
 from gps_agents.noise import exploration_noise
-from gps_agents.sampling import ControllerFn
+from gps_agents.sampling import ControllerFn, linear_gaussian_actions
 
 INITS = ("lqr", "pd", "zero")
 
@@ -117,13 +117,7 @@ class LocalControllerAlgorithm(TrajectoryAlgorithm):
         h, task = self.hyper, self.task
         noise = exploration_noise(self.rng, (task.num_conditions, self.num_samples, task.horizon, task.action_dim),
                                   h["smooth_noise"], h["smooth_noise_var"])
-        ctrl = self.controllers
-
-        def act(cond: np.ndarray, t: int, x: np.ndarray, obs: np.ndarray, eps: np.ndarray) -> np.ndarray:
-            return (np.einsum("nij,nj->ni", ctrl.K[cond, t], x) + ctrl.k[cond, t]
-                    + np.einsum("nij,nj->ni", ctrl.chol[cond, t], eps))
-
-        return act, noise
+        return linear_gaussian_actions(self.controllers), noise
 
     def _redraw_noise(self, m: int) -> np.ndarray:
         h, task = self.hyper, self.task

@@ -130,14 +130,12 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
                 where = f" at iteration {iteration}" if iteration is not None else ""
                 raise PDSearchError(f"Condition {m}{where}: no positive-definite per-step LQR solution at step {t} "
                                     f"even for η = {max_eta:g}; check the cost and the fitted dynamics for NaN/Inf.")
-        for name in ("K", "k", "cov", "chol", "precision"):  # a kept condition is its anchor
-            getattr(new, name)[kept] = getattr(prev, name)[kept]
+        new[kept] = prev[kept]  # a kept condition is its anchor
         marginals = state_marginals(new, F, f, D, x0_mean, x0_cov)
         kl = trajectory_kl(new, prev, marginals)
         # remember each condition's boldest iterate that keeps every step within its bound
         feasible = np.all(kl <= (1 + tol) * epsilon, axis=1) & (kl.sum(1) > safe_kl) & ~kept
-        for name in ("K", "k", "cov", "chol", "precision"):
-            getattr(safe, name)[feasible] = getattr(new, name)[feasible]
+        safe[feasible] = new[feasible]
         safe_kl[feasible], safe_eta[feasible] = kl[feasible].sum(1), eta[feasible]
         return new, eta, kl
 
@@ -165,16 +163,13 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
         new, eta, kl, con, ok = _adam_refine(evaluate, status, new, eta, kl, con, ok, epsilon, min_eta, max_eta,
                                              adam_steps, adam_lr)
     converged = ok.all(axis=1) & ~kept
-    for name in ("K", "k", "cov", "chol", "precision"):
-        getattr(new, name)[kept] = getattr(prev, name)[kept]
     eta[kept], kl[kept] = np.clip(np.asarray(eta0, dtype=np.float64), min_eta, max_eta)[kept], 0.0
     if not (converged | kept).all():
         # an unconverged search can end far outside the bounds (on a fitted model whose closed loop is unstable,
         # the state marginals and with them KL_t explode: 1.7e8 nats on Insertion2D): take the boldest
         # feasible iterate seen instead, or the anchor, and let the next iteration try again
         bad = ~converged & ~kept
-        for name in ("K", "k", "cov", "chol", "precision"):
-            getattr(new, name)[bad] = getattr(safe, name)[bad]
+        new[bad] = safe[bad]
         eta[bad] = safe_eta[bad]
         kl[bad] = trajectory_kl(new[bad], prev[bad], state_marginals(new[bad], F[bad], f[bad], D[bad], x0_mean[bad],
                                                                     x0_cov[bad]))
@@ -198,8 +193,7 @@ def _adam_refine(evaluate, status, new, eta, kl, con, ok, epsilon, min_eta, max_
         log_eta = np.log(eta_used)
         con_trial, ok_trial = status(eta_used, kl_trial)
         # keep each condition's controller from this step (conditions are independent)
-        for name in ("K", "k", "cov", "chol", "precision"):
-            getattr(new, name)[active] = getattr(trial, name)[active]
+        new[active] = trial[active]
         eta[active], kl[active], con[active], ok[active] = eta_used[active], kl_trial[active], con_trial[active], \
             ok_trial[active]
         active = active & ~ok.all(axis=1)
