@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401
-from gps_agents import LQRFLM
+from gps_agents import LQRFLM, PILQR
 from gps_agents.cost import quadratic_expansion
 from gps_agents.dynamics import FitWarning, GMMPrior, NIWPrior, fit_dynamics, niw_map_covariance
 from gps_agents.linear_gaussian import LinearGaussianController
@@ -144,6 +144,8 @@ def test_kl_step_can_keep_the_anchor_of_a_condition_without_pd_solution():
     for name in ("K", "k", "cov"):  # condition 1 keeps its anchor: the step's limit as η grows without bound
         np.testing.assert_array_equal(getattr(kept.controller, name)[1], getattr(prev, name)[1])
     assert kept.kl[1] == 0.0 and not kept.converged[1] and kept.eta[1] == 1e8
+    np.testing.assert_array_equal(kept.kept, [False, True, False])
+    assert not plain.kept.any()
     for m in (0, 2):  # the other conditions take their step as before
         np.testing.assert_array_equal(kept.controller.K[m], plain.controller.K[m])
         assert kept.kl[m] == plain.kl[m] and kept.converged[m]
@@ -218,6 +220,27 @@ def test_a_single_sample_falls_back_on_the_prior_with_a_warning():
     with pytest.warns(FitWarning, match="fall back on the prior"):
         agent.learn(2 * 4 * 100)
     assert np.all(np.isfinite(agent.controllers.K))
+
+
+@pytest.mark.parametrize("agent_class", [LQRFLM, PILQR])
+def test_a_condition_without_pd_step_keeps_its_controllers_and_training_goes_on(agent_class, monkeypatch):
+    agent = agent_class(env=gym.make("gps/DoubleIntegrator-v0"), num_samples=3, seed=0)
+    agent.learn(4 * 3 * 100)
+    expand = agent._quadratic_cost
+
+    def concave_in_condition_1(samples):  # hopelessly concave in u at one step: no η makes that step PD
+        cost = expand(samples)
+        du = agent.task.action_dim
+        cost.Cm[1, 40, -du:, -du:] = -1e30 * np.eye(du)
+        return cost
+
+    monkeypatch.setattr(agent, "_quadratic_cost", concave_in_condition_1)
+    before = agent.controllers.copy()
+    with pytest.warns(RuntimeWarning, match=r"Iteration 1: no positive-definite LQR step .* condition\(s\) \[1\]"):
+        agent.learn(4 * 3 * 100, reset_num_timesteps=False)
+    assert agent.last_update_info["train/controllers_kept"] == 1.0
+    np.testing.assert_array_equal(agent.controllers.K[1], before.K[1])  # PILQR's PI2 half keeps the gains too
+    assert not np.allclose(agent.controllers.k[0], before.k[0])  # the other conditions took their step
 
 
 def test_plain_regression_with_one_sample_is_a_clear_error():

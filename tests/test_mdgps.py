@@ -260,7 +260,7 @@ def test_anchored_step_falls_back_per_condition_where_the_policy_admits_no_pd_so
         if 1 in idx and np.all(a.K[list(idx).index(1)] < 50):
             raise PDSearchError("no PD solution")
         return KLStepResult(a.copy(), np.full(len(idx), 2.0), np.ones(len(idx)), np.ones(len(idx), dtype=int),
-                            np.ones(len(idx), dtype=bool))
+                            np.ones(len(idx), dtype=bool), np.zeros(len(idx), dtype=bool))
 
     result, fell_back, kept = anchored_step(step, anchor, fallback)
     np.testing.assert_array_equal(fell_back, [False, True])
@@ -277,7 +277,8 @@ def test_anchored_step_keeps_a_condition_with_no_pd_solution_around_either_ancho
         np.broadcast_to(np.eye(2), (4, 2, 2)), np.broadcast_to(np.eye(2), (4, 2, 2)))))
 
     def result(a, n, kl):
-        return KLStepResult(a.copy(), np.full(n, 2.0), np.full(n, kl), np.ones(n, dtype=int), np.ones(n, dtype=bool))
+        return KLStepResult(a.copy(), np.full(n, 2.0), np.full(n, kl), np.ones(n, dtype=int), np.ones(n, dtype=bool),
+                            np.full(n, kl == 0.0))
 
     def step(a, idx):  # condition 1 has no PD solution around any anchor
         if 1 in idx:

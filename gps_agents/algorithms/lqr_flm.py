@@ -27,7 +27,7 @@ from gps_agents.algorithms.local_base import LocalControllerAlgorithm
 from gps_agents.cost import QuadraticCost, quadratic_expansion
 from gps_agents.dynamics import GMMPrior, LinearGaussianDynamics, fit_dynamics, mixture_fitting
 from gps_agents.linear_gaussian import LinearGaussianController, controller_arrays, controller_from_arrays
-from gps_agents.local.kl_step import kl_constrained_step
+from gps_agents.local.kl_step import kl_constrained_step, warn_if_kept
 from gps_agents.lqr import expected_cost, forward_pass
 from gps_agents.parallel import condition_map
 from gps_agents.sampling import TrajectorySamples
@@ -208,8 +208,10 @@ class LQRFLM(LocalControllerAlgorithm):
         if self.prev_fit is not None:
             values.update(self._adjust_step(dynamics, cost))
         epsilon = h["kl_step"] * self.step_mult * task.horizon
+        # a condition with no PD step for any η keeps its controllers this iteration instead of ending training
         step = kl_constrained_step(self.controllers, dynamics, cost.Cm, cost.cv, epsilon, self.eta,
-                                   iteration=self.iteration)
+                                   iteration=self.iteration, keep_if_no_pd=True)
+        warn_if_kept(step.kept, self.iteration)
         dual = time.perf_counter()
         self.prev_controllers, self.prev_fit = self.controllers, (dynamics, cost)
         self.eta = step.eta
@@ -218,6 +220,7 @@ class LQRFLM(LocalControllerAlgorithm):
             "train/kl": float(np.mean(step.kl)), "train/kl_target": float(np.mean(epsilon)),
             "train/eta": float(np.mean(step.eta)), "train/step_mult": float(np.mean(self.step_mult)),
             "train/eta_passes": float(np.mean(step.passes)), "train/eta_converged": float(np.mean(step.converged)),
+            "train/controllers_kept": float(step.kept.sum()),
             "time/cost_s": expanded - started, "time/fit_s": fitted - expanded, "time/dual_s": dual - fitted,
         })
         return values

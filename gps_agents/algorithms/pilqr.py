@@ -34,6 +34,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from gps_agents.algorithms.local_base import LocalControllerAlgorithm
 from gps_agents.algorithms.lqr_flm import LQRFLM, dynamics_hyperparameters
+from gps_agents.local.kl_step import warn_if_kept
 from gps_agents.local.pilqr import lqr_step, model_residual, res_percent_step_mult, residual_pi2
 from gps_agents.sampling import TrajectorySamples
 
@@ -199,8 +200,10 @@ class PILQR(LQRFLM):
         if self.iteration > 0 and h["step_rule"] == "res_percent":
             self._adjust_step_by_residual(ratio)
         epsilon = self.kl_schedule * self.step_mult
+        # as in LQRFLM: a condition with no PD step for any η keeps its LQR half this iteration
         step, kl_total = lqr_step(self.controllers, dynamics, cost, epsilon, self.eta, h["cons_per_step"],
-                                  self.iteration)
+                                  self.iteration, keep_if_no_pd=True)
+        warn_if_kept(step.kept, self.iteration)
         lqr_done = time.perf_counter()
         new, temperatures, weights_kl = residual_pi2(step.controller, samples.cost, residual, samples.noise,
                                                      h["kl_threshold"], h["covariance_damping"], h["min_temperature"])
@@ -211,7 +214,8 @@ class PILQR(LQRFLM):
             "train/residual_ratio": float(np.mean(ratio[:, 0])), "train/kl": float(np.mean(kl_total)),
             "train/kl_target": float(np.mean(epsilon.sum(-1))), "train/eta": float(10 ** np.mean(np.log10(step.eta))),
             "train/step_mult": float(np.mean(self.step_mult)), "train/eta_passes": float(np.mean(step.passes)),
-            "train/eta_converged": float(np.mean(step.converged)), "train/temperature": float(np.mean(temperatures)),
+            "train/eta_converged": float(np.mean(step.converged)),
+            "train/controllers_kept": float(step.kept.sum()), "train/temperature": float(np.mean(temperatures)),
             "train/weights_kl": float(np.mean(weights_kl)), "time/cost_s": expanded - started,
             "time/fit_s": fitted - expanded, "time/dual_s": lqr_done - fitted, "time/pi2_s": done - lqr_done,
         }

@@ -16,6 +16,7 @@ GPS and BADMM add a second, per-step weighted KL term to the policy's linearisat
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,6 +38,15 @@ class PDSearchError(RuntimeError):
     """No positive-definite solution was found even for a very large η."""
 
 
+def warn_if_kept(kept: np.ndarray, iteration: int | None) -> None:
+    """Warn that the conditions in ``kept`` (a step's ``kept``) found no PD solution and keep their controllers."""
+    if np.any(kept):
+        warnings.warn(f"Iteration {iteration}: no positive-definite LQR step for any η in condition(s) "
+                      f"{np.flatnonzero(kept).tolist()}; they keep their controllers for this iteration. If this "
+                      "repeats, check the cost and the fitted dynamics for NaN/Inf or lower kl_step.", RuntimeWarning,
+                      stacklevel=2)
+
+
 @dataclass
 class KLStepResult:
     """Outcome of :func:`kl_constrained_step`, one entry per condition."""
@@ -46,6 +56,7 @@ class KLStepResult:
     kl: np.ndarray  #: KL(p_new ‖ p_prev) achieved ``(M,)``
     passes: np.ndarray  #: backward/forward passes used ``(M,)``
     converged: np.ndarray  #: whether |KL − ε| < tol·ε (or the constraint was inactive) ``(M,)``
+    kept: np.ndarray  #: given up on (``keep_if_no_pd``: no η gave a PD solution), its controller the anchor ``(M,)``
 
 
 def stack_dynamics(dynamics: list[LinearGaussianDynamics]) -> tuple[np.ndarray, ...]:
@@ -99,17 +110,17 @@ def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGau
 
     def condition(m: int):
         try:
-            return _condition_step(prev[m], dynamics[m], surrogate(m), float(epsilon[m]), float(eta0[m]), min_eta,
-                                   max_eta, max_iter, del0, tol, m, iteration)
+            return (*_condition_step(prev[m], dynamics[m], surrogate(m), float(epsilon[m]), float(eta0[m]), min_eta,
+                                     max_eta, max_iter, del0, tol, m, iteration), False)
         except PDSearchError:
             if not keep_if_no_pd:
                 raise
-            return prev[m], max_eta, 0.0, 0, False
+            return prev[m], max_eta, 0.0, 0, False, True
 
     steps = condition_map(condition, len(dynamics))
-    controllers, eta, kl, passes, converged = zip(*steps, strict=True)
+    controllers, eta, kl, passes, converged, kept = zip(*steps, strict=True)
     return KLStepResult(stack_controllers(list(controllers)), np.array(eta), np.array(kl), np.array(passes),
-                        np.array(converged))
+                        np.array(converged), np.array(kept))
 
 
 def _condition_step(prev, dyn, surrogate, epsilon, eta, min_eta, max_eta, max_iter, del0, tol, m, iteration):

@@ -40,6 +40,7 @@ class PerStepKLResult:
     passes: np.ndarray  #: backward/forward passes used ``(M,)``
     converged: np.ndarray  #: every step within tolerance (or inactive) ``(M,)``; where not, the result is the
     #: boldest iterate of the search that kept every KL_t ≤ (1 + tol) ε_t (at worst the anchor itself)
+    kept: np.ndarray  #: given up on (``keep_if_no_pd``: no η_t gave a PD solution), its controller the anchor ``(M,)``
 
 
 def per_step_backward(F: np.ndarray, f: np.ndarray, C: np.ndarray, c: np.ndarray, anchor: LinearGaussianController,
@@ -173,7 +174,7 @@ def per_step_kl_step(prev: LinearGaussianController, dynamics: list[LinearGaussi
         eta[bad] = safe_eta[bad]
         kl[bad] = trajectory_kl(new[bad], prev[bad], state_marginals(new[bad], F[bad], f[bad], D[bad], x0_mean[bad],
                                                                     x0_cov[bad]))
-    return PerStepKLResult(new, eta, kl, passes, converged)
+    return PerStepKLResult(new, eta, kl, passes, converged, kept)
 
 
 def _adam_refine(evaluate, status, new, eta, kl, con, ok, epsilon, min_eta, max_eta, steps, lr):
