@@ -280,17 +280,22 @@ def test_anchored_step_keeps_a_condition_with_no_pd_solution_around_either_ancho
         return KLStepResult(a.copy(), np.full(n, 2.0), np.full(n, kl), np.ones(n, dtype=int), np.ones(n, dtype=bool),
                             np.full(n, kl == 0.0))
 
+    searches = []
+
     def step(a, idx):  # condition 1 has no PD solution around any anchor
+        searches.append(list(idx))
         if 1 in idx:
             raise PDSearchError("no PD solution")
         return result(a, len(idx), 1.0)
 
     with pytest.raises(PDSearchError):
         anchored_step(step, anchor, anchor.copy())
+    searches.clear()
     out, fell_back, kept = anchored_step(step, anchor, anchor.copy(), keep_step=lambda a, idx: result(a, len(idx), 0.0))
     np.testing.assert_array_equal(fell_back, [False, True])
     np.testing.assert_array_equal(kept, [False, True])
     np.testing.assert_array_equal(out.kl, [1.0, 0.0])
+    assert searches == [[0, 1], [0], [1]]  # around the fallback only the keeping search runs, not a failing one too
 
 
 # ---------------------------------------------------------------------------------------------- the agent

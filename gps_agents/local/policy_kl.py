@@ -149,11 +149,11 @@ def anchored_step(step: Callable[[LinearGaussianController, np.ndarray], Any], a
         :class:`~gps_agents.local.per_step_kl.PerStepKLResult`) with leading axis the conditions.
     :param anchor: π̄ ``(M, T, ...)``.
     :param fallback: the other anchor ``(M, T, ...)``.
-    :param keep_step: like ``step``, for a condition with no PD solution around either anchor: the same step
-        around ``fallback`` that keeps it where no η is PD (e.g. ``kl_constrained_step(..., keep_if_no_pd=True)``);
-        ``None``: such a condition raises.
-    :returns: the result for all M conditions, which of them fell back ``(M,)``, and which of those went to
-        ``keep_step`` ``(M,)``.
+    :param keep_step: like ``step``, the step around ``fallback`` of a condition that fell back: the same search
+        that keeps the condition where no η is PD and says so in its result's ``kept`` (e.g.
+        ``kl_constrained_step(..., keep_if_no_pd=True)``); ``None``: such a condition raises.
+    :returns: the result for all M conditions, which of them fell back ``(M,)``, and which of those were kept
+        because no η was PD around the fallback either ``(M,)``.
     :raises PDSearchError: if a condition has no PD solution around either anchor and there is no ``keep_step``.
     """
     M = anchor.K.shape[0]
@@ -169,13 +169,11 @@ def anchored_step(step: Callable[[LinearGaussianController, np.ndarray], Any], a
             continue
         except PDSearchError:
             fell_back[m] = True
-        try:
-            parts.append(step(fallback[idx], idx))
-        except PDSearchError:
-            if keep_step is None:
-                raise
+        if keep_step is None:
+            parts.append(step(fallback[idx], idx))  # raises where there is no PD solution around it either
+        else:  # the same search, which keeps the condition where it fails: no second failing search
             parts.append(keep_step(fallback[idx], idx))
-            kept[m] = True
+            kept[m] = bool(parts[-1].kept[0])
     merged = {f.name: (stack_controllers([p.controller[0] for p in parts]) if f.name == "controller"
                        else np.concatenate([getattr(p, f.name) for p in parts]))
               for f in dataclasses.fields(parts[0])}
