@@ -61,6 +61,9 @@ VARIANTS = {
     # weights can carry; the same share of log 5 = 1.6 is 0.5 nats (the original's door config also uses 0.5)
     "pilqr_n5_d10_kl05": {"local": "pilqr", "num_samples": 5, "step_rule": "const", "smooth_noise": True,
                           "covariance_damping": 10.0, "kl_threshold": 0.5},
+    # and with PILQR's own step rule (res_percent: the multiplier grows where the quadratic model explains the cost)
+    "pilqr_n5_d10_kl05_res": {"local": "pilqr", "num_samples": 5, "step_rule": "res_percent", "smooth_noise": True,
+                              "covariance_damping": 10.0, "kl_threshold": 0.5},
     # PILQR-MDGPS with the original's door settings (mjc_door_opening_pilqr: covariance damping 10, PI2 KL threshold
     # 0.5, initial variance 10), with PILQR's own step rule and with the door config's constant one
     "door_pilqr": {"local": "pilqr", "step_rule": "res_percent", "covariance_damping": 10.0, "kl_threshold": 0.5,
