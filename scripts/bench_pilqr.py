@@ -21,6 +21,8 @@ Report (``results/pilqr.md``, ``results/pilqr.png``), mean ± std over seeds:
 * final cost: each seed's cost averaged over its last 3 iterations;
 * episodes to PI2's final cost: on the seed-mean curve, the first iteration whose cost is at or below the
   mean of PI2's final costs (episodes per condition), for PILQR and for PI2 itself; their ratio.
+
+A hand-written section from a line starting with ``## Reading`` to the end of the file survives ``--report``.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from common import algos, load_hyperparams, mean_std
+from common import algos, load_hyperparams, mean_std, write_report
 
 import envs  # noqa: F401  (registers gps/*)
 from gps_agents.evaluation import evaluate_conditions
@@ -245,7 +247,7 @@ def report(env_ids: list[str]) -> None:
                   f"{measure['lqr_flm']}) |"]
     lines += ["", "PI2's final cost is what it reaches within its budget (the episodes/cond column), not a converged "
               "value: on these machines 5 seeds × 4 envs of PI2 took most of the session."]
-    (ROOT / "results" / "pilqr.md").write_text("\n".join(lines) + "\n")
+    write_report(ROOT / "results" / "pilqr.md", "\n".join(lines) + "\n")  # keeps a hand-written "## Reading"
     print("\n".join(lines))
 
 
@@ -254,15 +256,23 @@ def main(argv=None) -> int:
     parser.add_argument("--env", nargs="+", default=["gps/PointMassWall-v0", "gps/Insertion2D-v0"], help="env ids")
     parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=list(AGENTS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
-    parser.add_argument("--report", action="store_true", help="only write the tables and the figure")
+    parser.add_argument("--report", action="store_true",
+                        help="only write the tables and the figure (of every env with runs on disk)")
     args = parser.parse_args(argv)
     if not args.report:
         for env_id in args.env:
             for seed in args.seeds:
                 for agent in args.agents:
                     run(env_id, agent, seed)
-    report(args.env)
+    report(envs_on_disk())  # every env with runs, so a run of one env never drops the others from the report
     return 0
+
+
+def envs_on_disk() -> list[str]:
+    """The env ids with runs under ``results/pilqr/``, in the order of the docstring's command."""
+    order = ["gps/PointMassWall-v0", "gps/Insertion2D-v0", "gps/Plug-v0", "gps/Pusher-v0"]
+    found = {d.name.replace("-", "/", 1) for d in OUT.iterdir() if d.is_dir() and any(d.glob("*.csv"))}
+    return sorted(found, key=lambda e: (order.index(e) if e in order else len(order), e))
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from common import ScriptError, package_versions
+from common import ScriptError, package_versions, write_report
 
 from bench_grid.execute import run_grid
 from bench_grid.grid import RunSpec, display_path
@@ -113,4 +113,4 @@ def write_record(checks: list[Check], out: Path) -> None:
     lines += [f"| {r['env']} | {r['algo']} | {r['seed']} | {'yes' if r['identical'] == 'True' else '**no**'} | "
               f"{r['rows']} | {r['first_difference'] or '—'} | {r['checked']} |" for r in rows]
     lines += ["", "Packages of the reruns: " + "; ".join(sorted({r["versions"] for r in rows})) + "."]
-    (out / "benchmark_reproducibility.md").write_text("\n".join(lines) + "\n")
+    write_report(out / "benchmark_reproducibility.md", "\n".join(lines) + "\n")  # keeps a "## Reading"
