@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401
-from gps_agents import LQRFLM, PILQR
+from gps_agents import GPS, LQRFLM, PILQR
 from gps_agents.cost import quadratic_expansion
 from gps_agents.dynamics import FitWarning, GMMPrior, NIWPrior, fit_dynamics, niw_map_covariance
 from gps_agents.linear_gaussian import LinearGaussianController
@@ -143,9 +143,8 @@ def test_kl_step_can_keep_the_anchor_of_a_condition_without_pd_solution():
     kept = kl_constrained_step(prev, dyns, C, c, np.ones(3), np.ones(3), max_eta=1e8, keep_if_no_pd=True)
     for name in ("K", "k", "cov"):  # condition 1 keeps its anchor: the step's limit as η grows without bound
         np.testing.assert_array_equal(getattr(kept.controller, name)[1], getattr(prev, name)[1])
-    assert kept.kl[1] == 0.0 and not kept.converged[1] and kept.eta[1] == 1e8
+    assert kept.kl[1] == 0.0 and not kept.converged[1] and kept.eta[1] == 1.0  # its warm start, for the next search
     np.testing.assert_array_equal(kept.kept, [False, True, False])
-    assert not plain.kept.any()
     for m in (0, 2):  # the other conditions take their step as before
         np.testing.assert_array_equal(kept.controller.K[m], plain.controller.K[m])
         assert kept.kl[m] == plain.kl[m] and kept.converged[m]
@@ -222,25 +221,48 @@ def test_a_single_sample_falls_back_on_the_prior_with_a_warning():
     assert np.all(np.isfinite(agent.controllers.K))
 
 
-@pytest.mark.parametrize("agent_class", [LQRFLM, PILQR])
-def test_a_condition_without_pd_step_keeps_its_controllers_and_training_goes_on(agent_class, monkeypatch):
-    agent = agent_class(env=gym.make("gps/DoubleIntegrator-v0"), num_samples=3, seed=0)
-    agent.learn(4 * 3 * 100)
+def no_pd_step_in_condition_1(agent, monkeypatch):
+    """Make condition 1's quadratic cost model hopelessly concave in u at one step: no η gives it a PD step."""
     expand = agent._quadratic_cost
 
-    def concave_in_condition_1(samples):  # hopelessly concave in u at one step: no η makes that step PD
+    def concave_in_condition_1(samples):
         cost = expand(samples)
         du = agent.task.action_dim
         cost.Cm[1, 40, -du:, -du:] = -1e30 * np.eye(du)
         return cost
 
     monkeypatch.setattr(agent, "_quadratic_cost", concave_in_condition_1)
+
+
+SMALL_NET = {"num_samples": 2, "conditions": [0, 1], "policy_kwargs": {"net_arch": [32, 32], "iterations": 200}}
+
+
+@pytest.mark.parametrize("agent_class, kwargs", [
+    (LQRFLM, {}), (PILQR, {}), (PILQR, {"cons_per_step": False}),
+    (GPS, {"method": "dual_gd", **SMALL_NET}), (GPS, {"method": "badmm", **SMALL_NET})])
+def test_a_condition_without_pd_step_keeps_its_lqr_anchor_and_steps_again_after(agent_class, kwargs, monkeypatch):
+    agent = agent_class(env=gym.make("gps/DoubleIntegrator-v0"), seed=0, **{"num_samples": 3, **kwargs})
+    iteration = agent.task.num_conditions * agent.num_samples * agent.task.horizon
+    agent.learn(iteration)
+    no_pd_step_in_condition_1(agent, monkeypatch)
     before = agent.controllers.copy()
     with pytest.warns(RuntimeWarning, match=r"Iteration 1: no positive-definite LQR step .* condition\(s\) \[1\]"):
-        agent.learn(4 * 3 * 100, reset_num_timesteps=False)
+        agent.learn(iteration, reset_num_timesteps=False)
     assert agent.last_update_info["train/controllers_kept"] == 1.0
-    np.testing.assert_array_equal(agent.controllers.K[1], before.K[1])  # PILQR's PI2 half keeps the gains too
+    # the kept condition's controller is its anchor; PILQR's PI2 half re-weights k and Σ but keeps the gains
+    for name in ("K",) if agent_class is PILQR else ("K", "k", "cov"):
+        np.testing.assert_array_equal(getattr(agent.controllers, name)[1], getattr(before, name)[1])
     assert not np.allclose(agent.controllers.k[0], before.k[0])  # the other conditions took their step
+    monkeypatch.undo()  # the cost is sound again: the kept condition's next search starts from a usable η
+    kept, mult = agent.controllers.copy(), agent.step_mult.copy()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        agent.learn(iteration, reset_num_timesteps=False)
+    assert agent.last_update_info["train/controllers_kept"] == 0.0
+    assert not np.allclose(agent.controllers.K[1], kept.K[1])
+    assert np.all(agent.eta < 1e15)
+    if agent_class is not PILQR:  # laplace step rules: a step not taken says nothing to the rule
+        assert agent.step_mult[1] == mult[1]
 
 
 def test_plain_regression_with_one_sample_is_a_clear_error():

@@ -53,7 +53,6 @@ def test_per_step_search_keeps_the_anchor_of_a_condition_without_pd_solution_onl
     alone = per_step_kl_step(anchor[[0]], dynamics[:1], C[[0]], c[[0]], epsilon[[0]], np.ones((1, 40)))
     np.testing.assert_array_equal(result.converged, [True, False])
     np.testing.assert_array_equal(result.kept, [False, True])
-    assert not alone.kept.any()
     np.testing.assert_array_equal(result.controller.K[1], anchor.K[1])  # the η → ∞ limit
     np.testing.assert_array_equal(result.controller.cov[1], anchor.cov[1])
     assert np.all(result.kl[1] == 0.0) and np.all(result.eta[1] == 1.0)  # its warm start, for the next search

@@ -166,6 +166,7 @@ class LQRFLM(LocalControllerAlgorithm):
         h, M = self.hyper, self.task.num_conditions
         self.prev_controllers: LinearGaussianController | None = None
         self.prev_fit: tuple[list[LinearGaussianDynamics], QuadraticCost] | None = None
+        self.prev_kept = np.zeros(self.task.num_conditions, dtype=bool)  #: conditions the last step kept
         self._laplace_cache: tuple | None = None  # (controllers, dynamics, their Laplace costs) of the last step rule
         self.eta = np.full(M, h["initial_eta"])
         self.step_mult = np.ones(M)
@@ -213,7 +214,7 @@ class LQRFLM(LocalControllerAlgorithm):
                                    iteration=self.iteration, keep_if_no_pd=True)
         warn_if_kept(step.kept, self.iteration)
         dual = time.perf_counter()
-        self.prev_controllers, self.prev_fit = self.controllers, (dynamics, cost)
+        self.prev_controllers, self.prev_fit, self.prev_kept = self.controllers, (dynamics, cost), step.kept
         self.eta = step.eta
         self._set_controllers(step.controller)
         values.update({
@@ -240,7 +241,7 @@ class LQRFLM(LocalControllerAlgorithm):
             dynamics, cost = self.prev_fit
             for name in ("F", "f", "D", "x0_mean", "x0_cov"):
                 arrays[f"prev/dyn_{name}"] = np.stack([getattr(d, name) for d in dynamics])
-            arrays.update({"prev/cc": cost.cc, "prev/cv": cost.cv, "prev/Cm": cost.Cm})
+            arrays.update({"prev/cc": cost.cc, "prev/cv": cost.cv, "prev/Cm": cost.Cm, "prev/kept": self.prev_kept})
         for m, prior in enumerate(self.priors or []):
             arrays.update({f"prior{m}/{name}": a for name, a in prior.state_arrays().items()})
         return arrays
@@ -251,6 +252,7 @@ class LQRFLM(LocalControllerAlgorithm):
             dyn = [LinearGaussianDynamics(*(arrays[f"prev/dyn_{name}"][m] for name in ("F", "f", "D", "x0_mean", "x0_cov")))
                    for m in range(self.task.num_conditions)]
             self.prev_fit = (dyn, QuadraticCost(arrays["prev/cc"], arrays["prev/cv"], arrays["prev/Cm"]))
+            self.prev_kept = np.array(arrays.get("prev/kept", self.prev_kept), dtype=bool)  # absent in older saves
         for m, prior in enumerate(self.priors or []):
             prefix = f"prior{m}/"
             prior.load_state_arrays({k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)})
@@ -301,7 +303,7 @@ class LQRFLM(LocalControllerAlgorithm):
         j_prev, j_pred, j_act = (np.array(j) for j in zip(*condition_map(estimates, self.task.num_conditions),
                                                             strict=True))
         predicted, actual = j_prev - j_pred, j_prev - j_act
-        for m in range(self.task.num_conditions):
+        for m in np.flatnonzero(~self.prev_kept):  # a kept condition did not step: nothing to judge the rule by
             self.step_mult[m] = new_step_multiplier(predicted[m], actual[m], self.step_mult[m], h["min_mult"],
                                                     h["max_mult"], h["min_step_mult"], h["max_step_mult"])
         self._laplace_cache = (self.controllers, dynamics, j_act)

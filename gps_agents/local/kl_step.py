@@ -39,10 +39,12 @@ class PDSearchError(RuntimeError):
 
 
 def warn_if_kept(kept: np.ndarray, iteration: int | None) -> None:
-    """Warn that the conditions in ``kept`` (a step's ``kept``) found no PD solution and keep their controllers."""
+    """Warn that the conditions in ``kept`` (a step's ``kept``) found no PD solution, so their LQR step is the
+    anchor (PILQR's PI2 half still re-weights it)."""
     if np.any(kept):
         warnings.warn(f"Iteration {iteration}: no positive-definite LQR step for any η in condition(s) "
-                      f"{np.flatnonzero(kept).tolist()}; they keep their controllers for this iteration. If this "
+                      f"{np.flatnonzero(kept).tolist()}; their LQR step keeps the controllers that sampled (η → ∞) this "
+                      "iteration. If this "
                       "repeats, check the cost and the fitted dynamics for NaN/Inf or lower kl_step.", RuntimeWarning,
                       stacklevel=2)
 
@@ -87,9 +89,10 @@ def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGau
         ``None`` for plain LQR-FLM.
     :param policy_weight: ν_t ≥ 0 ``(M, T)`` (with ``policy``).
     :param keep_if_no_pd: where no η ≤ ``max_eta`` gives a PD solution, return that condition's anchor unchanged
-        (the step's limit as η → ∞; KL 0, not converged) instead of raising. Measured case (MDGPS on Pusher,
-        seed 2, iteration 3): the anchor's closed loop on the fitted dynamics grows 1.1–5× per step, so the
-        O(1/η) cost part of V_xx, roundoff at η = 1e16, is amplified to O(1e5) and indefinite within 25 steps.
+        (the step's limit as η → ∞; KL 0, not converged, η its warm start ``eta0``, ``kept``) instead of raising.
+        Measured case (MDGPS on Pusher, seed 2, iteration 3): the anchor's closed loop on the fitted dynamics
+        grows 1.1–5× per step, so the O(1/η) cost part of V_xx, roundoff at η = 1e16, is amplified to O(1e5) and
+        indefinite within 25 steps.
     :raises PDSearchError: naming the condition (and iteration) if no PD solution exists for any η (unless
         ``keep_if_no_pd``).
     """
@@ -115,7 +118,9 @@ def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGau
         except PDSearchError:
             if not keep_if_no_pd:
                 raise
-            return prev[m], max_eta, 0.0, 0, False, True
+            # its warm start, not max_eta: a search that starts at max_eta fails at once (the PD fix's first
+            # increment is 0.1 η), so the condition would be kept again in every later iteration
+            return prev[m], float(np.clip(eta0[m], min_eta, max_eta)), 0.0, 0, False, True
 
     steps = condition_map(condition, len(dynamics))
     controllers, eta, kl, passes, converged, kept = zip(*steps, strict=True)
