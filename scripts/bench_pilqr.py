@@ -269,9 +269,11 @@ def main(argv=None) -> int:
 
 
 def envs_on_disk() -> list[str]:
-    """The env ids with runs under ``results/pilqr/``, in the order of the docstring's command."""
+    """The env ids with runs under ``results/pilqr/``: the issue's four in their report order, then any other."""
     order = ["gps/PointMassWall-v0", "gps/Insertion2D-v0", "gps/Plug-v0", "gps/Pusher-v0"]
-    found = {d.name.replace("-", "/", 1) for d in OUT.iterdir() if d.is_dir() and any(d.glob("*.csv"))}
+    dirs = [d for d in OUT.iterdir() if d.is_dir() and any(d.glob("*.csv"))] if OUT.exists() else []
+    # run_path writes "gps/X" as "gps-X"; other ids keep their name
+    found = {"gps/" + d.name[4:] if d.name.startswith("gps-") else d.name for d in dirs}
     return sorted(found, key=lambda e: (order.index(e) if e in order else len(order), e))
 
 
