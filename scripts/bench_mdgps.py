@@ -87,6 +87,8 @@ VARIANTS = {
     # LQR-FLM-MDGPS with that small network too
     "lqr_flm_net40": {"local": "lqr_flm", "policy_kwargs": {"net_arch": [40]}},
 }
+#: door_pilqr again, run for 3000 episodes per condition (2026-12-20) beside the 1000-episode runs kept under its name
+VARIANTS["door_pilqr_long"] = VARIANTS["door_pilqr"]
 #: the held-out conditions scored, where not all: blind Insertion2D's target is the positions inside the training
 #: square (test:0-4, the centre and the edge midpoints; test:5-8 lie beyond it)
 HELD_OUT = {"gps/Insertion2D-v0": [0, 1, 2, 3, 4]}
