@@ -58,9 +58,9 @@ def final_path(env_id: str, agent: str, seed: int) -> Path:
     return run_path(env_id, agent, seed).with_name(f"{agent}_seed{seed}_final.json")
 
 
-def final_rollouts(agent, seed: int) -> dict:
+def final_rollouts(agent, seed: int, noise_scale: float = 1.0) -> dict:
     """Roll the final controllers out FINAL_ROLLOUTS times per training condition with the agent's own exploration
-    noise (smoothed in time where the agent smooths it), through the sampler training uses."""
+    noise (smoothed in time where the agent smooths it, times ``noise_scale``), through the sampler training uses."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     from gps_agents.noise import exploration_noise
@@ -73,13 +73,15 @@ def final_rollouts(agent, seed: int) -> dict:
     task, h = agent.task, agent.hyper
     rng = np.random.default_rng(seed)
     shape = (task.num_conditions, FINAL_ROLLOUTS, task.horizon, task.action_dim)
-    noise = exploration_noise(rng, shape, h["smooth_noise"], h["smooth_noise_var"])
 
+    def draw(size):
+        return noise_scale * exploration_noise(rng, size, h["smooth_noise"], h["smooth_noise_var"])
+
+    noise = draw(shape)
     callback = Quiet()
     callback.init_callback(agent)
     samples = collect_samples(agent, linear_gaussian_actions(agent.controllers), noise, callback,
-                              redraw=lambda _m: exploration_noise(rng, shape[2:], h["smooth_noise"],
-                                                                  h["smooth_noise_var"]))
+                              redraw=lambda _m: draw(shape[2:]))
     per_condition = np.nanmean(samples.success, axis=1)
     return {"rollouts_per_condition": FINAL_ROLLOUTS, "smooth_noise": bool(h["smooth_noise"]),
             "rollout_success": float(per_condition.mean()), "per_condition_success": per_condition.tolist(),

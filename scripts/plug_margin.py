@@ -1,0 +1,83 @@
+"""How much noise PILQR's converged Plug controllers take, and what training on does to them.
+
+    python scripts/plug_margin.py --seed 1        # results/pilqr/gps-Plug-v0/pilqr_seed1_margin.json
+
+Trains PILQR on ``gps/Plug-v0`` with its ``scripts/hyperparams/pilqr.yml`` entry (80 iterations), exactly as
+``scripts/bench_pilqr.py`` does, so the run is that benchmark's run of the same seed. It then measures two things.
+
+* **Noise margin.** It redraws the final rollouts (:func:`bench_pilqr.final_rollouts`, 25 per training condition,
+  the run's seed) with the exploration noise scaled by each ``--scales`` factor. Scale 1 is the benchmark's *final
+  rollout success*.
+* **Training on.** It trains ``--extend`` more iterations and redraws the scale-1 rollouts every
+  ``--check-every``. Each check rolls out a reloaded copy of the agent, so the training run itself is not
+  disturbed. It also records the mean trace of Σ_t.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from collections import deque
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from bench_pilqr import OUT, final_rollouts
+from common import algos, load_hyperparams
+from stable_baselines3.common.logger import configure
+
+import envs  # noqa: F401  (registers gps/*)
+
+ENV_ID = "gps/Plug-v0"
+
+
+def rollouts_of_copy(agent, seed: int, noise_scale: float, workdir: Path) -> dict:
+    """final_rollouts on a saved and reloaded copy, so that the agent being trained is left as it was."""
+    path = workdir / "copy.zip"
+    agent.save(path)
+    copy = type(agent).load(path, env=gym.make(ENV_ID))
+    copy.ep_info_buffer, copy.ep_success_buffer = deque(maxlen=100), deque(maxlen=100)  # set by learn() otherwise
+    return final_rollouts(copy, seed, noise_scale)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--scales", nargs="+", type=float, default=[0.0, 0.1, 0.3, 1.0, 3.0])
+    parser.add_argument("--extend", type=int, default=80, help="iterations trained on after the budget")
+    parser.add_argument("--check-every", type=int, default=20)
+    args = parser.parse_args(argv)
+    hyperparams, _ = load_hyperparams("pilqr", ENV_ID)
+    budget = hyperparams.pop("n_timesteps")
+    hyperparams.pop("env_kwargs", None)
+    agent = algos()["pilqr"](env=gym.make(ENV_ID), seed=args.seed, **hyperparams)
+    agent.set_logger(configure(None, []))
+    per_iteration = agent.task.num_conditions * agent.num_samples * agent.task.horizon
+    iterations = budget // per_iteration
+    for _ in range(iterations):  # as bench_pilqr.run: one learn call per iteration
+        agent.learn(per_iteration, reset_num_timesteps=False, log_interval=0)
+    result = {"env": ENV_ID, "seed": args.seed, "iterations": iterations, "noise_scales": {}, "training_on": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for scale in args.scales:
+            r = rollouts_of_copy(agent, args.seed, scale, Path(tmp))
+            result["noise_scales"][str(scale)] = r
+            print(f"iteration {iterations}, noise x{scale:g}: success {r['rollout_success']:.2f} "
+                  f"{r['per_condition_success']}", flush=True)
+        for it in range(iterations + 1, iterations + args.extend + 1):
+            agent.learn(per_iteration, reset_num_timesteps=False, log_interval=0)
+            if (it - iterations) % args.check_every == 0:
+                r = rollouts_of_copy(agent, args.seed, 1.0, Path(tmp))
+                r.update(iteration=it, cov_trace=float(np.trace(agent.controllers.cov, axis1=-2, axis2=-1).mean()))
+                result["training_on"].append(r)
+                print(f"iteration {it}: mean trace Σ {r['cov_trace']:.2e}, success {r['rollout_success']:.2f} "
+                      f"{r['per_condition_success']}", flush=True)
+    path = OUT / ENV_ID.replace("/", "-") / f"pilqr_seed{args.seed}_margin.json"
+    path.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
