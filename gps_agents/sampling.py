@@ -166,7 +166,8 @@ def _run_episodes(algo, controller: ControllerFn, noise: np.ndarray, batch: np.n
             X[:, t], U[:, t], obs_all[:, t] = x, u, obs
             obs, rewards, dones, infos = vec_step(venv, u.astype(venv.action_space.dtype))
             algo.num_timesteps += n
-            algo._update_info_buffer(infos, dones)
+            if algo.ep_info_buffer is not None:  # None outside learn(), e.g. rolling out a loaded agent
+                algo._update_info_buffer(infos, dones)
             cost[:, t] = -rewards
             unstable |= np.array([bool(info.get("unstable", False)) for info in infos])
             if dones.any() and t < T - 1:

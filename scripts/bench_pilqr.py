@@ -88,26 +88,37 @@ def final_rollouts(agent, seed: int, noise_scale: float = 1.0) -> dict:
             "cost_mean": float(samples.total_cost().mean())}
 
 
+def make_agent(env_id: str, agent_name: str, seed: int):
+    """One run's agent from its ``scripts/hyperparams`` entry, as ``scripts/train.py`` builds it, with a silent
+    logger → (agent, its budget in iterations, the entry's env kwargs, where the entry came from)."""
+    from stable_baselines3.common.logger import configure
+
+    hyperparams, source = load_hyperparams(agent_name, env_id)
+    budget = hyperparams.pop("n_timesteps")
+    env_kwargs = hyperparams.pop("env_kwargs", None) or {}
+    agent = algos()[agent_name](env=gym.make(env_id, **env_kwargs), seed=seed, **hyperparams)
+    agent.set_logger(configure(None, []))
+    return agent, max(1, budget // iteration_steps(agent)), env_kwargs, source
+
+
+def iteration_steps(agent) -> int:
+    """Env steps of one iteration: N samples of T steps from each of the M conditions."""
+    return agent.task.num_conditions * agent.num_samples * agent.task.horizon
+
+
 def run(env_id: str, agent_name: str, seed: int) -> Path:
     """Train one agent on its YAML budget, evaluating the noise-free controllers after every iteration."""
     path = run_path(env_id, agent_name, seed)
     if path.exists():
         print(f"skip {path.relative_to(ROOT)} (done)")
         return path
-    hyperparams, source = load_hyperparams(agent_name, env_id)
-    budget = hyperparams.pop("n_timesteps")
-    env_kwargs = hyperparams.pop("env_kwargs", None) or {}
-    agent = algos()[agent_name](env=gym.make(env_id, **env_kwargs), seed=seed, **hyperparams)
-    from stable_baselines3.common.logger import configure
-
-    agent.set_logger(configure(None, []))
-    M, N, T = agent.task.num_conditions, agent.num_samples, agent.task.horizon
-    iterations = max(1, budget // (M * N * T))
+    agent, iterations, env_kwargs, source = make_agent(env_id, agent_name, seed)
+    M, N = agent.task.num_conditions, agent.num_samples
     print(f"{env_id} {agent_name} seed {seed}: {iterations} iterations of {N} samples ({source})", flush=True)
     rows = []
     started = time.time()
     for it in range(1, iterations + 1):
-        agent.learn(M * N * T, reset_num_timesteps=False, log_interval=0)
+        agent.learn(iteration_steps(agent), reset_num_timesteps=False, log_interval=0)
         v = {**agent.logger.name_to_value, **agent.last_update_info}
         ev = evaluate_conditions(agent, lambda: gym.make(env_id, **env_kwargs), list(range(M)))
         samples = agent.last_samples

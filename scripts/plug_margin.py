@@ -19,14 +19,11 @@ import argparse
 import json
 import sys
 import tempfile
-from collections import deque
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from bench_pilqr import OUT, final_rollouts
-from common import algos, load_hyperparams
-from stable_baselines3.common.logger import configure
+from bench_pilqr import OUT, final_rollouts, iteration_steps, make_agent
 
 import envs  # noqa: F401  (registers gps/*)
 
@@ -37,9 +34,7 @@ def rollouts_of_copy(agent, seed: int, noise_scale: float, workdir: Path) -> dic
     """final_rollouts on a saved and reloaded copy, so that the agent being trained is left as it was."""
     path = workdir / "copy.zip"
     agent.save(path)
-    copy = type(agent).load(path, env=gym.make(ENV_ID))
-    copy.ep_info_buffer, copy.ep_success_buffer = deque(maxlen=100), deque(maxlen=100)  # set by learn() otherwise
-    return final_rollouts(copy, seed, noise_scale)
+    return final_rollouts(type(agent).load(path, env=gym.make(ENV_ID)), seed, noise_scale)
 
 
 def main(argv=None) -> int:
@@ -49,13 +44,8 @@ def main(argv=None) -> int:
     parser.add_argument("--extend", type=int, default=80, help="iterations trained on after the budget")
     parser.add_argument("--check-every", type=int, default=20)
     args = parser.parse_args(argv)
-    hyperparams, _ = load_hyperparams("pilqr", ENV_ID)
-    budget = hyperparams.pop("n_timesteps")
-    hyperparams.pop("env_kwargs", None)
-    agent = algos()["pilqr"](env=gym.make(ENV_ID), seed=args.seed, **hyperparams)
-    agent.set_logger(configure(None, []))
-    per_iteration = agent.task.num_conditions * agent.num_samples * agent.task.horizon
-    iterations = budget // per_iteration
+    agent, iterations, _, _ = make_agent(ENV_ID, "pilqr", args.seed)
+    per_iteration = iteration_steps(agent)
     for _ in range(iterations):  # as bench_pilqr.run: one learn call per iteration
         agent.learn(per_iteration, reset_num_timesteps=False, log_interval=0)
     result = {"env": ENV_ID, "seed": args.seed, "iterations": iterations, "noise_scales": {}, "training_on": []}

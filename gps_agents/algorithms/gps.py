@@ -226,7 +226,6 @@ class GPS(MDGPS):
         self.dual_kl: np.ndarray | None = None
         #: π̄ and the weights of the last controller update: the objective that the step rule checks
         self.prev_policy: tuple[LinearGaussianController, np.ndarray] | None = None
-        self.prev_kept = np.zeros(M, dtype=bool)  #: conditions the last controller update kept (no PD step)
 
     @property
     def _on_policy_now(self) -> bool:
@@ -310,7 +309,7 @@ class GPS(MDGPS):
         step = kl_constrained_step(sampler, dynamics, C, c, epsilon, self.eta, iteration=self.iteration,
                                    policy=anchor, policy_weight=self.policy_dual, keep_if_no_pd=True)
         warn_if_kept(step.kept, self.iteration)
-        self.eta, self.prev_kept = step.eta, step.kept
+        self.eta = step.eta
         return step.controller, {"train/kl": float(np.mean(step.kl)), "train/kl_target": float(np.mean(epsilon)),
                                  "train/eta": float(np.mean(step.eta)), "train/eta_passes": float(np.mean(step.passes)),
                                  "train/eta_converged": float(np.mean(step.converged)),
@@ -325,11 +324,9 @@ class GPS(MDGPS):
         j_prev = laplace_objective(self.prev_controllers, prev_dynamics, prev_cost, anchor, weight)
         predicted = j_prev - laplace_objective(self.controllers, prev_dynamics, prev_cost, anchor, weight)
         actual = j_prev - laplace_objective(self.controllers, dynamics, cost, anchor, weight)
-        self.step_mult = np.array([s if kept else  # a step not taken says nothing to the rule
-                                   new_step_multiplier(p, a, s, h["min_mult"], h["max_mult"], h["min_step_mult"],
+        self.step_mult = np.array([new_step_multiplier(p, a, s, h["min_mult"], h["max_mult"], h["min_step_mult"],
                                                        h["max_step_mult"])
-                                   for p, a, s, kept in zip(predicted, actual, self.step_mult, self.prev_kept,
-                                                            strict=True)])
+                                   for p, a, s in zip(predicted, actual, self.step_mult, strict=True)])
         return {"train/predicted_improvement": float(np.mean(predicted)),
                 "train/actual_improvement": float(np.mean(actual))}
 
@@ -348,7 +345,6 @@ class GPS(MDGPS):
         if self.prev_policy is not None:
             arrays.update(controller_arrays(self.prev_policy[0], "prev_policy/"))
             arrays["prev_policy_dual"] = self.prev_policy[1]
-            arrays["prev_kept"] = self.prev_kept
         if self.dual_kl is not None:
             arrays["dual_kl"] = self.dual_kl
         return arrays
@@ -357,6 +353,5 @@ class GPS(MDGPS):
         super()._load_resume_arrays(arrays)
         if "prev_policy/K" in arrays:
             self.prev_policy = (controller_from_arrays(arrays, "prev_policy/"), np.array(arrays["prev_policy_dual"]))
-            self.prev_kept = np.array(arrays.get("prev_kept", self.prev_kept), dtype=bool)  # absent in older saves
         if "dual_kl" in arrays:
             self.dual_kl = np.array(arrays["dual_kl"])

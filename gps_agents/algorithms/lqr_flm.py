@@ -46,7 +46,11 @@ def new_step_multiplier(predicted: float, actual: float, step_mult: float, min_m
 
     new_mult = pred / (2 max(1e-4, pred − act)), clipped to [min_mult, max_mult] (the original hard-coded
     [0.1, 5] and ignored its own settings), then step_mult ← clip(new_mult · step_mult, min/max_step_mult).
+    A predicted improvement of exactly 0 (the step was not taken: a condition kept where no η gave a PD step
+    leaves its controller as it was) or a non-finite one says nothing about the step size: step_mult stays.
     """
+    if predicted == 0.0 or not np.isfinite(predicted):
+        return float(step_mult)
     new_mult = predicted / (2.0 * max(1e-4, predicted - actual))
     new_mult = min(max(new_mult, min_mult), max_mult)
     return float(min(max(new_mult * step_mult, min_step_mult), max_step_mult))
@@ -166,7 +170,6 @@ class LQRFLM(LocalControllerAlgorithm):
         h, M = self.hyper, self.task.num_conditions
         self.prev_controllers: LinearGaussianController | None = None
         self.prev_fit: tuple[list[LinearGaussianDynamics], QuadraticCost] | None = None
-        self.prev_kept = np.zeros(self.task.num_conditions, dtype=bool)  #: conditions the last step kept
         self._laplace_cache: tuple | None = None  # (controllers, dynamics, their Laplace costs) of the last step rule
         self.eta = np.full(M, h["initial_eta"])
         self.step_mult = np.ones(M)
@@ -214,7 +217,7 @@ class LQRFLM(LocalControllerAlgorithm):
                                    iteration=self.iteration, keep_if_no_pd=True)
         warn_if_kept(step.kept, self.iteration)
         dual = time.perf_counter()
-        self.prev_controllers, self.prev_fit, self.prev_kept = self.controllers, (dynamics, cost), step.kept
+        self.prev_controllers, self.prev_fit = self.controllers, (dynamics, cost)
         self.eta = step.eta
         self._set_controllers(step.controller)
         values.update({
@@ -241,7 +244,7 @@ class LQRFLM(LocalControllerAlgorithm):
             dynamics, cost = self.prev_fit
             for name in ("F", "f", "D", "x0_mean", "x0_cov"):
                 arrays[f"prev/dyn_{name}"] = np.stack([getattr(d, name) for d in dynamics])
-            arrays.update({"prev/cc": cost.cc, "prev/cv": cost.cv, "prev/Cm": cost.Cm, "prev/kept": self.prev_kept})
+            arrays.update({"prev/cc": cost.cc, "prev/cv": cost.cv, "prev/Cm": cost.Cm})
         for m, prior in enumerate(self.priors or []):
             arrays.update({f"prior{m}/{name}": a for name, a in prior.state_arrays().items()})
         return arrays
@@ -252,7 +255,6 @@ class LQRFLM(LocalControllerAlgorithm):
             dyn = [LinearGaussianDynamics(*(arrays[f"prev/dyn_{name}"][m] for name in ("F", "f", "D", "x0_mean", "x0_cov")))
                    for m in range(self.task.num_conditions)]
             self.prev_fit = (dyn, QuadraticCost(arrays["prev/cc"], arrays["prev/cv"], arrays["prev/Cm"]))
-            self.prev_kept = np.array(arrays.get("prev/kept", self.prev_kept), dtype=bool)  # absent in older saves
         for m, prior in enumerate(self.priors or []):
             prefix = f"prior{m}/"
             prior.load_state_arrays({k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)})
@@ -303,7 +305,7 @@ class LQRFLM(LocalControllerAlgorithm):
         j_prev, j_pred, j_act = (np.array(j) for j in zip(*condition_map(estimates, self.task.num_conditions),
                                                             strict=True))
         predicted, actual = j_prev - j_pred, j_prev - j_act
-        for m in np.flatnonzero(~self.prev_kept):  # a kept condition did not step: nothing to judge the rule by
+        for m in range(self.task.num_conditions):
             self.step_mult[m] = new_step_multiplier(predicted[m], actual[m], self.step_mult[m], h["min_mult"],
                                                     h["max_mult"], h["min_step_mult"], h["max_step_mult"])
         self._laplace_cache = (self.controllers, dynamics, j_act)

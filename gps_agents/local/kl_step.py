@@ -43,10 +43,9 @@ def warn_if_kept(kept: np.ndarray, iteration: int | None) -> None:
     anchor (PILQR's PI2 half still re-weights it)."""
     if np.any(kept):
         warnings.warn(f"Iteration {iteration}: no positive-definite LQR step for any η in condition(s) "
-                      f"{np.flatnonzero(kept).tolist()}; their LQR step keeps the controllers that sampled (η → ∞) this "
-                      "iteration. If this "
-                      "repeats, check the cost and the fitted dynamics for NaN/Inf or lower kl_step.", RuntimeWarning,
-                      stacklevel=2)
+                      f"{np.flatnonzero(kept).tolist()}; their LQR step keeps the controllers that sampled (η → ∞) "
+                      "this iteration. If this repeats, check the cost and the fitted dynamics for NaN/Inf or lower "
+                      "kl_step.", RuntimeWarning, stacklevel=2)
 
 
 @dataclass

@@ -158,10 +158,11 @@ def anchored_step(step: Callable[[LinearGaussianController, np.ndarray], Any], a
     """
     M = anchor.K.shape[0]
     try:
-        return step(anchor, np.arange(M)), np.zeros(M, dtype=bool), np.zeros(M, dtype=bool)
+        result = step(anchor, np.arange(M))
+        return result, np.zeros(M, dtype=bool), result.kept
     except PDSearchError:
         pass
-    parts, fell_back, kept = [], np.zeros(M, dtype=bool), np.zeros(M, dtype=bool)
+    parts, fell_back = [], np.zeros(M, dtype=bool)
     for m in range(M):
         idx = np.array([m])
         try:
@@ -169,12 +170,11 @@ def anchored_step(step: Callable[[LinearGaussianController, np.ndarray], Any], a
             continue
         except PDSearchError:
             fell_back[m] = True
-        if keep_step is None:
-            parts.append(step(fallback[idx], idx))  # raises where there is no PD solution around it either
-        else:  # the same search, which keeps the condition where it fails: no second failing search
-            parts.append(keep_step(fallback[idx], idx))
-            kept[m] = bool(parts[-1].kept[0])
+        # around the fallback: the keeping search where there is one (it marks the condition kept instead of
+        # raising, so no failing search runs twice), else the plain one, which raises where no η is PD
+        parts.append((step if keep_step is None else keep_step)(fallback[idx], idx))
     merged = {f.name: (stack_controllers([p.controller[0] for p in parts]) if f.name == "controller"
                        else np.concatenate([getattr(p, f.name) for p in parts]))
               for f in dataclasses.fields(parts[0])}
-    return type(parts[0])(**merged), fell_back, kept
+    result = type(parts[0])(**merged)
+    return result, fell_back, result.kept
