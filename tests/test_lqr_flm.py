@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401
-from gps_agents import GPS, LQRFLM, PILQR
+from gps_agents import GPS, LQRFLM, MDGPS, PILQR
 from gps_agents.cost import quadratic_expansion
 from gps_agents.dynamics import FitWarning, GMMPrior, NIWPrior, fit_dynamics, niw_map_covariance
 from gps_agents.linear_gaussian import LinearGaussianController
@@ -239,7 +239,8 @@ SMALL_NET = {"num_samples": 2, "conditions": [0, 1], "policy_kwargs": {"net_arch
 
 @pytest.mark.parametrize("agent_class, kwargs", [
     (LQRFLM, {}), (PILQR, {}), (PILQR, {"cons_per_step": False}),
-    (GPS, {"method": "dual_gd", **SMALL_NET}), (GPS, {"method": "badmm", **SMALL_NET})])
+    (GPS, {"method": "dual_gd", **SMALL_NET}), (GPS, {"method": "badmm", **SMALL_NET}),
+    (MDGPS, {"local": "lqr_flm", **SMALL_NET}), (MDGPS, {"local": "pilqr", **SMALL_NET})])
 def test_a_condition_without_pd_step_keeps_its_lqr_anchor_and_steps_again_after(agent_class, kwargs, monkeypatch):
     agent = agent_class(env=gym.make("gps/DoubleIntegrator-v0"), seed=0, **{"num_samples": 3, **kwargs})
     iteration = agent.task.num_conditions * agent.num_samples * agent.task.horizon
@@ -250,7 +251,8 @@ def test_a_condition_without_pd_step_keeps_its_lqr_anchor_and_steps_again_after(
         agent.learn(iteration, reset_num_timesteps=False)
     assert agent.last_update_info["train/controllers_kept"] == 1.0
     # the kept condition's controller is its anchor; PILQR's PI2 half re-weights k and Σ but keeps the gains
-    for name in ("K",) if agent_class is PILQR else ("K", "k", "cov"):
+    pilqr = agent_class is PILQR or kwargs.get("local") == "pilqr"
+    for name in ("K",) if pilqr else ("K", "k", "cov"):
         np.testing.assert_array_equal(getattr(agent.controllers, name)[1], getattr(before, name)[1])
     assert not np.allclose(agent.controllers.k[0], before.k[0])  # the other conditions took their step
     monkeypatch.undo()  # the cost is sound again: the kept condition's next search starts from a usable η
@@ -261,7 +263,9 @@ def test_a_condition_without_pd_step_keeps_its_lqr_anchor_and_steps_again_after(
     assert agent.last_update_info["train/controllers_kept"] == 0.0
     assert not np.allclose(agent.controllers.K[1], kept.K[1])
     assert np.all(agent.eta < 1e15)
-    if agent_class is not PILQR:  # laplace step rules: a step not taken says nothing to the rule
+    # laplace step rules: a step not taken says nothing to the rule (MDGPS shares one multiplier over the conditions:
+    # test_mdgps's shared-step-rule test covers it)
+    if not pilqr and agent_class is not MDGPS:
         assert agent.step_mult[1] == mult[1]
 
 

@@ -47,7 +47,7 @@ from gps_agents.linear_gaussian import (
     controller_from_arrays,
     stack_controllers,
 )
-from gps_agents.local.kl_step import kl_constrained_step, stack_dynamics
+from gps_agents.local.kl_step import kl_constrained_step, stack_dynamics, warn_if_kept
 from gps_agents.local.pi2 import pi2_update
 from gps_agents.local.pilqr import lqr_step, model_residual, res_percent_step_mult, residual_pi2
 from gps_agents.local.policy_kl import anchored_step, controller_policy_kl, kl_bounded_towards, policy_controller_kl
@@ -247,7 +247,8 @@ class MDGPS(LQRFLM):
             self.step_mult = np.ones((M, T))
         self._setup_policy_priors()
         self.prev_anchor: LinearGaussianController | None = None
-        self.prev_mc: float | None = None
+        self.prev_mc: np.ndarray | None = None  # per condition: the mean total cost of the samples the step used
+        self.prev_kept = np.zeros(self.task.num_conditions, dtype=bool)  # conditions whose last C-step was kept
 
     def _setup_policy_priors(self) -> None:
         """One GMM prior of the policy linearisation per condition (or none)."""
@@ -301,7 +302,7 @@ class MDGPS(LQRFLM):
         values.update(self._s_step(samples, new))
         if h["step_rule"] in ("laplace", "mc"):  # what the next iteration's step rule compares with
             self.prev_anchor, self.prev_controllers, self.prev_fit = anchor, new, (dynamics, cost)
-            self.prev_mc = float(samples.total_cost().mean())
+            self.prev_mc = samples.total_cost().mean(1)
         self._set_controllers(new)
         values.update({"train/step_mult": float(np.mean(self.step_mult)), "time/fit_s": fitted - started,
                        "time/linearize_s": linearized - fitted, "time/c_step_s": c_done - linearized,
@@ -330,15 +331,25 @@ class MDGPS(LQRFLM):
         return stack_controllers(out)
 
     def _adjust_step(self, samples, anchor, dynamics, cost) -> dict[str, float]:
-        """``laplace``/``mc`` (reference §2.11): one predicted and one actual improvement, averaged over conditions."""
+        """``laplace``/``mc`` (reference §2.11): one predicted and one actual improvement, averaged over conditions.
+
+        The average leaves out the conditions whose last C-step was kept (no PD step for any η): their fitted model
+        is what failed, so what it predicts says nothing about the step size; if every condition was kept the
+        multiplier stays.
+        """
         h = self.hyper
+        took = ~self.prev_kept
+        if not took.any():
+            return {}
         prev_dynamics, prev_cost = self.prev_fit
-        prev_laplace = laplace_costs(self.prev_anchor, prev_dynamics, prev_cost).mean()  # π̄ that sampled, old model
-        prev_predicted = laplace_costs(self.prev_controllers, prev_dynamics, prev_cost).mean()  # what the step promised
+        prev_laplace = laplace_costs(self.prev_anchor, prev_dynamics, prev_cost)[took].mean()  # π̄ that sampled
+        prev_predicted = laplace_costs(self.prev_controllers, prev_dynamics, prev_cost)[took].mean()  # the promise
         if h["step_rule"] == "laplace":
-            predicted, actual = prev_laplace - prev_predicted, prev_laplace - laplace_costs(anchor, dynamics, cost).mean()
+            actual = prev_laplace - laplace_costs(anchor, dynamics, cost)[took].mean()
+            predicted = prev_laplace - prev_predicted
         else:
-            predicted, actual = self.prev_mc - prev_predicted, self.prev_mc - samples.total_cost().mean()
+            prev_mc = self.prev_mc[took].mean()
+            predicted, actual = prev_mc - prev_predicted, prev_mc - samples.total_cost().mean(1)[took].mean()
         self.step_mult = np.array([new_step_multiplier(predicted, actual, s, h["min_mult"], h["max_mult"],
                                                        h["min_step_mult"], h["max_step_mult"]) for s in self.step_mult])
         return {"train/predicted_improvement": float(predicted), "train/actual_improvement": float(actual)}
@@ -353,7 +364,8 @@ class MDGPS(LQRFLM):
         # a condition with no PD step around either anchor keeps the sampling controllers for this iteration
         step, fell_back, kept = anchored_step(step_fn, anchor, sampler,
                                               keep_step=lambda a, idx: step_fn(a, idx, keep_if_no_pd=True))
-        self.eta = step.eta
+        warn_if_kept(kept, self.iteration)
+        self.eta, self.prev_kept = step.eta, kept
         return step.controller, {"train/kl": float(np.mean(step.kl)), "train/kl_target": float(np.mean(epsilon)),
                                  "train/eta": float(np.mean(step.eta)), "train/eta_passes": float(np.mean(step.passes)),
                                  "train/eta_converged": float(np.mean(step.converged)),
@@ -375,6 +387,7 @@ class MDGPS(LQRFLM):
         # as in the LQR-FLM C-step: no PD step around either anchor keeps the sampling controllers' LQR half
         step, fell_back, kept = anchored_step(step_fn, anchor, sampler,
                                               keep_step=lambda a, idx: step_fn(a, idx, keep_if_no_pd=True))
+        warn_if_kept(kept, self.iteration)
         kl_total = step.kl.sum(-1) if h["cons_per_step"] else step.kl
         self.eta = step.eta
         new, temperatures, weights_kl = residual_pi2(step.controller, samples.cost, residual, samples.noise,
@@ -435,6 +448,7 @@ class MDGPS(LQRFLM):
         if self.prev_anchor is not None:
             arrays.update(controller_arrays(self.prev_anchor, "prev_anchor/"))
             arrays["prev_mc"] = np.array(self.prev_mc)
+            arrays["prev_kept"] = self.prev_kept.copy()
         for m, prior in enumerate(self.policy_priors or []):
             arrays.update({f"policy_prior{m}/{name}": a for name, a in prior.state_arrays().items()})
         return arrays
@@ -443,7 +457,9 @@ class MDGPS(LQRFLM):
         super()._load_resume_arrays(arrays)
         if "prev_anchor/K" in arrays:
             self.prev_anchor = controller_from_arrays(arrays, "prev_anchor/")
-            self.prev_mc = float(arrays["prev_mc"])
+            # checkpoints before the per-condition mean hold one mean over all conditions, and no kept mask
+            self.prev_mc = np.broadcast_to(np.asarray(arrays["prev_mc"], dtype=np.float64), self.prev_kept.shape).copy()
+            self.prev_kept = np.asarray(arrays.get("prev_kept", self.prev_kept), dtype=bool)
         for m, prior in enumerate(self.policy_priors or []):
             prefix = f"policy_prior{m}/"
             prior.load_state_arrays({k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)})
