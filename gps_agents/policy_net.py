@@ -86,6 +86,11 @@ class GaussianMLPPolicy(BasePolicy):
     :param batch_size: samples per Adam step.
     :param learning_rate: Adam's step size.
     :param weight_decay: L2 weight on all parameters (the original's 0.005).
+    :param learning_rate_decay: anneal Adam's step size linearly from ``learning_rate`` to 0 over each fit instead
+        of keeping it constant (the original's). With a constant rate the fit ends wherever the last minibatches
+        left it. Measured on Door (PILQR-MDGPS, seed 1, iteration 37), refitting one S-step on the same data in
+        other minibatch orders: the run's own fit opened the door from 2 of 4 training and 1 of 9 held-out
+        positions, four refits from 3, 3, 3, 2 and 6, 6, 6, 5; annealed, all four refits gave 3 and 5.
     :param ent_reg: entropy regularisation of the closed-form variance.
     :param num_conditions: unused (the agents pass it to every policy).
     :param horizon: unused (likewise).
@@ -94,7 +99,8 @@ class GaussianMLPPolicy(BasePolicy):
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Box, lr_schedule=None,
                  net_arch: list[int] | tuple[int, ...] = (64, 64), activation: str = "relu", init_var: float = 0.1,
                  iterations: int = 2000, batch_size: int = 64, learning_rate: float = 1e-3,
-                 weight_decay: float = 0.005, ent_reg: float = 0.0, num_conditions: int | None = None,
+                 weight_decay: float = 0.005, learning_rate_decay: bool = False, ent_reg: float = 0.0,
+                 num_conditions: int | None = None,
                  horizon: int | None = None) -> None:
         super().__init__(observation_space, action_space)
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
@@ -116,7 +122,7 @@ class GaussianMLPPolicy(BasePolicy):
         self.register_buffer("variance", th.full((dU,), float(init_var), dtype=th.float64))
         self.fit_settings = {"iterations": int(iterations), "batch_size": int(batch_size),
                              "learning_rate": float(learning_rate), "weight_decay": float(weight_decay),
-                             "ent_reg": float(ent_reg)}
+                             "learning_rate_decay": bool(learning_rate_decay), "ent_reg": float(ent_reg)}
 
     # ------------------------------------------------------------------ acting
     def forward(self, obs: th.Tensor, deterministic: bool = True) -> th.Tensor:
@@ -185,6 +191,8 @@ class GaussianMLPPolicy(BasePolicy):
             order = th.as_tensor(rng.permutation(len(obs)))
             batches = len(obs) // B
             for i in range(s["iterations"]):
+                if s["learning_rate_decay"]:
+                    optimizer.param_groups[0]["lr"] = s["learning_rate"] * (1.0 - i / s["iterations"])
                 idx = order[(i % batches) * B:(i % batches + 1) * B]
                 loss = precision_weighted_loss(self.forward(o[idx]), mu[idx], weighted_prc[idx])
                 optimizer.zero_grad(set_to_none=True)

@@ -89,6 +89,9 @@ VARIANTS = {
 }
 #: door_pilqr again, run for 3000 episodes per condition (2026-12-20) beside the 1000-episode runs kept under its name
 VARIANTS["door_pilqr_long"] = VARIANTS["door_pilqr"]
+#: and with the network's step size annealed to 0 over each fit (with a constant one, refits of one S-step in other
+#: minibatch orders opened the door from 2-4 of the 4 training positions)
+VARIANTS["door_pilqr_decay"] = {**VARIANTS["door_pilqr"], "policy_kwargs": {"learning_rate_decay": True}}
 #: the held-out conditions scored, where not all: blind Insertion2D's target is the positions inside the training
 #: square (test:0-4, the centre and the edge midpoints; test:5-8 lie beyond it)
 HELD_OUT = {"gps/Insertion2D-v0": [0, 1, 2, 3, 4]}

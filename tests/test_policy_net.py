@@ -137,3 +137,28 @@ def test_policy_prior_window_adds_or_replaces_and_reevaluates_the_network():
             prior.update_policy(X, X, mean)
         assert prior.X.shape[0] == prior.obs.shape[0] == kept
         assert calls[-1] == (kept, 10, 3)  # the network is evaluated on every kept observation, not only the new ones
+
+
+def test_annealed_fits_end_alike_whatever_the_minibatch_order():
+    """With a constant step size the fit ends where its last minibatches left it; annealed to 0 it settles, so two
+    minibatch orders give networks much closer together (not equal: on noisy labels each order finds its own
+    minimum)."""
+    rng = np.random.default_rng(6)
+    dO, dU = 3, 2
+    obs = rng.standard_normal((600, dO))
+    target = np.sin(obs @ rng.standard_normal((dO, dU))) + 0.3 * rng.standard_normal((600, dU))  # noisy labels
+    precision = np.broadcast_to(np.eye(dU), (600, dU, dU))
+
+    def spread(decay):
+        th.manual_seed(0)
+        policy = GaussianMLPPolicy(spaces.Box(-np.inf, np.inf, (dO,)), spaces.Box(-1, 1, (dU,)), net_arch=[32],
+                                   iterations=400, batch_size=16, learning_rate=1e-2, learning_rate_decay=decay)
+        start = {k: v.clone() for k, v in policy.state_dict().items()}
+        ends = []
+        for order in (0, 1):
+            policy.load_state_dict(start)
+            policy.fit(obs, target, precision, np.random.default_rng(order))
+            ends.append(policy.mean_actions(obs))
+        return np.abs(ends[0] - ends[1]).mean()
+
+    assert spread(True) < 0.5 * spread(False)  # measured: 0.022 against 0.072
