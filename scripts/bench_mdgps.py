@@ -92,6 +92,10 @@ VARIANTS["door_pilqr_long"] = VARIANTS["door_pilqr"]
 #: and with the network's step size annealed to 0 over each fit (with a constant one, refits of one S-step in other
 #: minibatch orders opened the door from 2-4 of the 4 training positions)
 VARIANTS["door_pilqr_decay"] = {**VARIANTS["door_pilqr"], "policy_kwargs": {"learning_rate_decay": True}}
+#: blind Insertion2D's small-network GPS and MDGPS, and Reacher's LQR-FLM-MDGPS and PILQR-MDGPS, annealed likewise
+for _name in ("gps_net40", "lqr_flm_net40", "lqr_flm", "pilqr_n5_d10_kl05"):
+    VARIANTS[f"{_name}_decay"] = {**VARIANTS[_name], "policy_kwargs": {**VARIANTS[_name].get("policy_kwargs", {}),
+                                                                       "learning_rate_decay": True}}
 #: the held-out conditions scored, where not all: blind Insertion2D's target is the positions inside the training
 #: square (test:0-4, the centre and the edge midpoints; test:5-8 lie beyond it)
 HELD_OUT = {"gps/Insertion2D-v0": [0, 1, 2, 3, 4]}
