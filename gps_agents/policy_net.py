@@ -86,11 +86,10 @@ class GaussianMLPPolicy(BasePolicy):
     :param batch_size: samples per Adam step.
     :param learning_rate: Adam's step size.
     :param weight_decay: L2 weight on all parameters (the original's 0.005).
-    :param learning_rate_decay: anneal Adam's step size linearly from ``learning_rate`` to 0 over each fit instead
-        of keeping it constant (the original's). With a constant rate the fit ends wherever the last minibatches
-        left it. Measured on Door (PILQR-MDGPS, seed 1, iteration 37), refitting one S-step on the same data in
-        other minibatch orders: the run's own fit opened the door from 2 of 4 training and 1 of 9 held-out
-        positions, four refits from 3, 3, 3, 2 and 6, 6, 6, 5; annealed, all four refits gave 3 and 5.
+    :param learning_rate_decay: anneal Adam's step size linearly from ``learning_rate`` towards 0 over each fit
+        (step i of n uses ``learning_rate · (1 − i/n)``) instead of keeping it constant, as the original does. With
+        a constant rate the fit ends wherever the last minibatches left it, and on Door that alone changed which
+        positions the network opened the door from (results/mdgps_Door-v0.md).
     :param ent_reg: entropy regularisation of the closed-form variance.
     :param num_conditions: unused (the agents pass it to every policy).
     :param horizon: unused (likewise).

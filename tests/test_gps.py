@@ -7,7 +7,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
-from test_mdgps import FAST_POLICY, linear_problem, random_controller, random_spd
+from helpers_random import random_controller, random_spd
+from test_mdgps import FAST_POLICY, linear_problem
 
 import envs  # noqa: F401
 from gps_agents import GPS, LQRFLM

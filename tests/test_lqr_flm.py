@@ -250,6 +250,8 @@ def test_a_condition_without_pd_step_keeps_its_lqr_anchor_and_steps_again_after(
     with pytest.warns(RuntimeWarning, match=r"Iteration 1: no positive-definite LQR step .* condition\(s\) \[1\]"):
         agent.learn(iteration, reset_num_timesteps=False)
     assert agent.last_update_info["train/controllers_kept"] == 1.0
+    if kwargs.get("local") == "lqr_flm":  # MDGPS's shared laplace rule will leave condition 1 out next iteration
+        assert agent.prev_kept.tolist() == [False, True]
     # the kept condition's controller is its anchor; PILQR's PI2 half re-weights k and Σ but keeps the gains
     pilqr = agent_class is PILQR or kwargs.get("local") == "pilqr"
     for name in ("K",) if pilqr else ("K", "k", "cov"):

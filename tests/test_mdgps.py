@@ -1,6 +1,7 @@
 """MDGPS: the KL-bounded C-steps, the shared step rule, save/load, and learning on small tasks (the network and the
 policy linearisation are tested in test_policy_net.py)."""
 
+import dataclasses
 import io
 import pathlib
 import zipfile
@@ -14,6 +15,8 @@ from helpers_random import random_controller
 
 import envs  # noqa: F401
 from gps_agents import MDGPS
+from gps_agents.algorithms.lqr_flm import new_step_multiplier
+from gps_agents.algorithms.mdgps import laplace_costs
 from gps_agents.cost import QuadraticCost
 from gps_agents.dynamics import LinearGaussianDynamics
 from gps_agents.linear_gaussian import LinearGaussianController
@@ -68,8 +71,9 @@ def test_c_step_respects_the_kl_bound_to_the_policy_linearisation(local):
     agent = MDGPS(env=gym.make("gps/DoubleIntegrator-v0", horizon=12, max_episode_steps=12), local=local,
                   num_samples=6, conditions=[0, 1], kl_step=0.5 if local != "pi2" else 0.05, seed=0,
                   cons_per_step=per_step, policy_kwargs=FAST_POLICY)
-    new, values = {"lqr_flm": agent._c_step_lqr_flm, "pilqr": agent._c_step_pilqr,
-                   "pi2": agent._c_step_pi2}[local](samples, sampler, anchor, dynamics, cost)
+    new, kept, values = {"lqr_flm": agent._c_step_lqr_flm, "pilqr": agent._c_step_pilqr,
+                         "pi2": agent._c_step_pi2}[local](samples, sampler, anchor, dynamics, cost)
+    assert not kept.any()  # a convex problem: every condition takes its step
     if local == "pi2":  # model-free: the bound holds on the samples' states
         kl = sample_kl(new, anchor, samples.X).sum(-1)
         epsilon = agent.kl_schedule.sum()
@@ -215,10 +219,10 @@ def test_pickled_content_in_a_saved_mdgps_is_refused(tmp_path):
         MDGPS.load(tmp_path / "crafted.zip")
 
 
-@pytest.mark.parametrize("local", ["lqr_flm", "pilqr"])
-def test_checkpoint_resumes_exactly(local, tmp_path):
-    kwargs = {"local": local, "num_samples": 3, "seed": 5, "prior_max_samples": 6, "policy_kwargs": FAST_POLICY,
-              "conditions": [0, 1]}
+@pytest.mark.parametrize("local, rule", [("lqr_flm", "laplace"), ("lqr_flm", "mc"), ("pilqr", "res_percent")])
+def test_checkpoint_resumes_exactly(local, rule, tmp_path):
+    kwargs = {"local": local, "step_rule": rule, "num_samples": 3, "seed": 5, "prior_max_samples": 6,
+              "policy_kwargs": FAST_POLICY, "conditions": [0, 1]}
     steps = 2 * 3 * 100
     reference = MDGPS(env=gym.make("gps/DoubleIntegrator-v0"), **kwargs)
     reference.learn(4 * steps)
@@ -256,14 +260,29 @@ def test_the_shared_step_rule_leaves_out_a_kept_condition(rule):
     agent.learn(2 * 2 * 3 * agent.task.horizon)
     samples, anchor, (dynamics, cost), start = agent.last_samples, agent.prev_anchor, agent.prev_fit, agent.step_mult
     other = QuadraticCost(cost.cc, cost.cv, cost.Cm * np.array([1.0, 50.0])[:, None, None, None])  # cond 1 only
+    costs = samples.cost.copy()
+    other_samples = dataclasses.replace(samples, cost=costs * np.array([1.0, 3.0])[:, None, None])  # cond 1 only
 
-    def new_multiplier(kept, prev_cost):
+    def new_multiplier(kept, prev_cost, now=samples, now_cost=cost):
         agent.step_mult, agent.prev_kept, agent.prev_fit = start.copy(), np.array(kept), (dynamics, prev_cost)
-        agent._adjust_step(samples, anchor, dynamics, cost)
+        agent._adjust_step(now, anchor, dynamics, now_cost)
         return agent.step_mult.copy()
 
+    # with no condition kept: the reference's rule (§2.11), every quantity averaged over all conditions and samples
+    prev_laplace, prev_predicted = laplace_costs(anchor, dynamics, cost).mean(), laplace_costs(
+        agent.prev_controllers, dynamics, cost).mean()
+    if rule == "laplace":
+        predicted, actual = prev_laplace - prev_predicted, prev_laplace - laplace_costs(anchor, dynamics, cost).mean()
+    else:
+        predicted, actual = agent.prev_mc.mean() - prev_predicted, agent.prev_mc.mean() - samples.total_cost().mean()
+    h = agent.hyper
+    expected = [new_step_multiplier(predicted, actual, m, h["min_mult"], h["max_mult"], h["min_step_mult"],
+                                    h["max_step_mult"]) for m in start]
+    np.testing.assert_array_equal(new_multiplier([False, False], cost), expected)
     assert not np.allclose(new_multiplier([False, False], cost), new_multiplier([False, False], other))  # it counts
-    np.testing.assert_array_equal(new_multiplier([False, True], cost), new_multiplier([False, True], other))
+    # condition 1 kept: neither its old model nor its new model and samples move the multiplier
+    np.testing.assert_array_equal(new_multiplier([False, True], cost),
+                                  new_multiplier([False, True], other, other_samples, other))
     np.testing.assert_array_equal(new_multiplier([True, True], other), start)  # nothing to go by: unchanged
 
 

@@ -14,11 +14,9 @@ One iteration:
 4. the step rule: ``laplace`` or ``mc`` (predicted against actual improvement, one step for all conditions,
    from Laplace estimates under the fitted models or from the sampled costs), PILQR's ``res_percent``, or
    ``const``;
-5. C-step: each local controller lowers its cost within ε of π̄. ``lqr_flm``: the KL-constrained LQR step with
-   π̄ as anchor (:func:`~gps_agents.local.kl_step.kl_constrained_step`); ``pilqr``: PILQR's LQR step anchored at π̄,
-   then PI2 on the residual cost (:mod:`gps_agents.local.pilqr`); ``pi2``: PI2 on the samples, then the KL-bounded
-   step towards π̄ (:func:`~gps_agents.local.policy_kl.kl_bounded_towards`), since PI2 has no model to put the
-   anchor in;
+5. C-step: each local controller lowers its cost within ε of π̄ by its own update, with π̄ as the anchor
+   (:mod:`gps_agents.algorithms.mdgps_c_steps`: LQR-FLM's KL-constrained step, PILQR's, or PI2 then a KL-bounded
+   step towards π̄);
 6. S-step: the network is fitted to the new controllers' mean actions at the sampled states, precision-weighted
    (:meth:`GaussianMLPPolicy.fit <gps_agents.policy_net.GaussianMLPPolicy.fit>`).
 
@@ -38,6 +36,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from gps_agents.algorithms.local_base import LocalControllerAlgorithm
 from gps_agents.algorithms.lqr_flm import LQRFLM, dynamics_hyperparameters, new_step_multiplier
+from gps_agents.algorithms.mdgps_c_steps import MDGPSCSteps
 from gps_agents.algorithms.pilqr import horizon_schedule, schedule_value
 from gps_agents.cost import QuadraticCost
 from gps_agents.dynamics import LinearGaussianDynamics
@@ -47,10 +46,8 @@ from gps_agents.linear_gaussian import (
     controller_from_arrays,
     stack_controllers,
 )
-from gps_agents.local.kl_step import kl_constrained_step, stack_dynamics, warn_if_kept
-from gps_agents.local.pi2 import pi2_update
-from gps_agents.local.pilqr import lqr_step, model_residual, res_percent_step_mult, residual_pi2
-from gps_agents.local.policy_kl import anchored_step, controller_policy_kl, kl_bounded_towards, policy_controller_kl
+from gps_agents.local.kl_step import stack_dynamics
+from gps_agents.local.policy_kl import controller_policy_kl, policy_controller_kl
 from gps_agents.lqr import expected_cost, forward_pass
 from gps_agents.policy_linearization import PolicyGMMPrior, linearize_policy
 from gps_agents.policy_net import GaussianMLPPolicy
@@ -76,7 +73,7 @@ def laplace_costs(controller: LinearGaussianController, dynamics: list[LinearGau
     return expected_cost(forward_pass(controller, F, f, D, x0_mean, x0_cov), cost.Cm, cost.cv, cost.cc).sum(-1)
 
 
-class MDGPS(LQRFLM):
+class MDGPS(MDGPSCSteps, LQRFLM):
     """MDGPS: a Gaussian MLP policy taught by KL-bounded local controller updates.
 
     :param policy: ``"GaussianMLPPolicy"`` (alias ``"MlpPolicy"``); its settings (``net_arch``, ``iterations``,
@@ -247,8 +244,9 @@ class MDGPS(LQRFLM):
             self.step_mult = np.ones((M, T))
         self._setup_policy_priors()
         self.prev_anchor: LinearGaussianController | None = None
-        self.prev_mc: np.ndarray | None = None  # per condition: the mean total cost of the samples the step used
-        self.prev_kept = np.zeros(self.task.num_conditions, dtype=bool)  # conditions whose last C-step was kept
+        # laplace/mc: the total costs (M, N) of the samples the last step used, and the conditions it kept
+        self.prev_mc: np.ndarray | float | None = None
+        self.prev_kept = np.zeros(self.task.num_conditions, dtype=bool)
 
     def _setup_policy_priors(self) -> None:
         """One GMM prior of the policy linearisation per condition (or none)."""
@@ -296,13 +294,13 @@ class MDGPS(LQRFLM):
         if self.prev_anchor is not None and h["step_rule"] in ("laplace", "mc"):
             values.update(self._adjust_step(samples, anchor, dynamics, cost))
         c_step = {"lqr_flm": self._c_step_lqr_flm, "pilqr": self._c_step_pilqr, "pi2": self._c_step_pi2}[h["local"]]
-        new, c_values = c_step(samples, sampler, anchor, dynamics, cost)
+        new, kept, c_values = c_step(samples, sampler, anchor, dynamics, cost)
         c_done = time.perf_counter()
         values.update(c_values)
         values.update(self._s_step(samples, new))
         if h["step_rule"] in ("laplace", "mc"):  # what the next iteration's step rule compares with
             self.prev_anchor, self.prev_controllers, self.prev_fit = anchor, new, (dynamics, cost)
-            self.prev_mc = samples.total_cost().mean(1)
+            self.prev_mc, self.prev_kept = samples.total_cost(), kept
         self._set_controllers(new)
         values.update({"train/step_mult": float(np.mean(self.step_mult)), "time/fit_s": fitted - started,
                        "time/linearize_s": linearized - fitted, "time/c_step_s": c_done - linearized,
@@ -347,73 +345,12 @@ class MDGPS(LQRFLM):
         if h["step_rule"] == "laplace":
             actual = prev_laplace - laplace_costs(anchor, dynamics, cost)[took].mean()
             predicted = prev_laplace - prev_predicted
-        else:
-            prev_mc = self.prev_mc[took].mean()
-            predicted, actual = prev_mc - prev_predicted, prev_mc - samples.total_cost().mean(1)[took].mean()
+        else:  # a checkpoint from before the kept mask holds the mean over all samples
+            prev_mc = self.prev_mc[took].mean() if np.ndim(self.prev_mc) else float(self.prev_mc)
+            predicted, actual = prev_mc - prev_predicted, prev_mc - samples.total_cost()[took].mean()
         self.step_mult = np.array([new_step_multiplier(predicted, actual, s, h["min_mult"], h["max_mult"],
                                                        h["min_step_mult"], h["max_step_mult"]) for s in self.step_mult])
         return {"train/predicted_improvement": float(predicted), "train/actual_improvement": float(actual)}
-
-    def _c_step_lqr_flm(self, samples, sampler, anchor, dynamics, cost):
-        epsilon = self.kl_schedule.sum() * self.step_mult
-
-        def step_fn(a, idx, keep_if_no_pd=False):
-            return kl_constrained_step(a, [dynamics[i] for i in idx], cost.Cm[idx], cost.cv[idx], epsilon[idx],
-                                       self.eta[idx], iteration=self.iteration, keep_if_no_pd=keep_if_no_pd)
-
-        # a condition with no PD step around either anchor keeps the sampling controllers for this iteration
-        step, fell_back, kept = anchored_step(step_fn, anchor, sampler,
-                                              keep_step=lambda a, idx: step_fn(a, idx, keep_if_no_pd=True))
-        warn_if_kept(kept, self.iteration)
-        self.eta, self.prev_kept = step.eta, kept
-        return step.controller, {"train/kl": float(np.mean(step.kl)), "train/kl_target": float(np.mean(epsilon)),
-                                 "train/eta": float(np.mean(step.eta)), "train/eta_passes": float(np.mean(step.passes)),
-                                 "train/eta_converged": float(np.mean(step.converged)),
-                                 "train/anchor_fallbacks": float(fell_back.sum()),
-                                 "train/controllers_kept": float(kept.sum())}
-
-    def _c_step_pilqr(self, samples, sampler, anchor, dynamics, cost):
-        h = self.hyper
-        residual, ratio = model_residual(sampler, dynamics, cost, samples.cost, samples.noise)
-        if self.iteration > 0 and h["step_rule"] == "res_percent":
-            self.step_mult = res_percent_step_mult(self.step_mult, ratio, h["res_ratio_dec"], h["res_ratio_inc"],
-                                                   self.min_mult_schedule, self.max_mult_schedule, h["cons_per_step"])
-        epsilon = self.kl_schedule * self.step_mult
-
-        def step_fn(a, idx, keep_if_no_pd=False):
-            return lqr_step(a, [dynamics[i] for i in idx], QuadraticCost(*(part[idx] for part in cost)), epsilon[idx],
-                            self.eta[idx], h["cons_per_step"], self.iteration, keep_if_no_pd)[0]
-
-        # as in the LQR-FLM C-step: no PD step around either anchor keeps the sampling controllers' LQR half
-        step, fell_back, kept = anchored_step(step_fn, anchor, sampler,
-                                              keep_step=lambda a, idx: step_fn(a, idx, keep_if_no_pd=True))
-        warn_if_kept(kept, self.iteration)
-        kl_total = step.kl.sum(-1) if h["cons_per_step"] else step.kl
-        self.eta = step.eta
-        new, temperatures, weights_kl = residual_pi2(step.controller, samples.cost, residual, samples.noise,
-                                                     h["kl_threshold"], h["covariance_damping"], h["min_temperature"])
-        return new, {"train/kl": float(np.mean(kl_total)), "train/kl_target": float(np.mean(epsilon.sum(-1))),
-                     "train/residual_ratio": float(np.mean(ratio[:, 0])),
-                     "train/eta": float(10 ** np.mean(np.log10(step.eta))),
-                     "train/eta_converged": float(np.mean(step.converged)),
-                     "train/anchor_fallbacks": float(fell_back.sum()), "train/controllers_kept": float(kept.sum()),
-                     "train/temperature": float(np.mean(temperatures)), "train/weights_kl": float(np.mean(weights_kl))}
-
-    def _c_step_pi2(self, samples, sampler, anchor, dynamics, cost):
-        h = self.hyper
-        epsilon = self.kl_schedule.sum() * self.step_mult
-        new, kls, alphas, temperatures = [], [], [], []
-        for m in range(self.task.num_conditions):
-            improved, eta, _ = pi2_update(sampler[m], samples.X[m], samples.U[m], samples.cost[m], h["kl_threshold"],
-                                          h["covariance_damping"], h["min_temperature"])
-            bounded = kl_bounded_towards(improved, anchor[m], samples.X[m], float(epsilon[m]))
-            new.append(bounded.controller)
-            kls.append(bounded.kl)
-            alphas.append(bounded.alpha)
-            temperatures.append(np.mean(eta))
-        return stack_controllers(new), {"train/kl": float(np.mean(kls)), "train/kl_target": float(np.mean(epsilon)),
-                                        "train/policy_pull": float(np.mean(alphas)),
-                                        "train/temperature": float(np.mean(temperatures))}
 
     def _s_step(self, samples: TrajectorySamples, new: LinearGaussianController, weights: np.ndarray | None = None,
                 target_offset: np.ndarray | None = None) -> dict[str, float]:
@@ -457,8 +394,8 @@ class MDGPS(LQRFLM):
         super()._load_resume_arrays(arrays)
         if "prev_anchor/K" in arrays:
             self.prev_anchor = controller_from_arrays(arrays, "prev_anchor/")
-            # checkpoints before the per-condition mean hold one mean over all conditions, and no kept mask
-            self.prev_mc = np.broadcast_to(np.asarray(arrays["prev_mc"], dtype=np.float64), self.prev_kept.shape).copy()
+            # checkpoints from before the kept mask hold one mean over all samples (kept as it is) and no mask
+            self.prev_mc = arrays["prev_mc"] if np.ndim(arrays["prev_mc"]) else float(arrays["prev_mc"])
             self.prev_kept = np.asarray(arrays.get("prev_kept", self.prev_kept), dtype=bool)
         for m, prior in enumerate(self.policy_priors or []):
             prefix = f"policy_prior{m}/"
