@@ -3,7 +3,12 @@
 # Script keys: n_timesteps (env steps; -n overrides it), env_kwargs (gym.make kwargs; --env-kwargs overrides them).
 # Every other key is a constructor argument of MDGPS (see `python -c "import gps_agents; help(gps_agents.MDGPS)"`);
 # policy_kwargs go to the network (gps_agents.GaussianMLPPolicy: net_arch, iterations, batch_size, learning_rate,
-# weight_decay, init_var). The entries leave the local update's own settings (num_samples, kl_step, step bounds,
+# weight_decay, learning_rate_decay, init_var). `learning_rate_decay: true` anneals each fit's Adam step size to 0;
+# it is off in the entries below so that the committed runs keep their settings, but it made the network faster
+# and steadier on Reacher, blind Insertion2D and Door (scripts/bench_mdgps.py's `_decay` variants,
+# results/mdgps*.md), e.g. -params "policy_kwargs:{net_arch: [64, 64], iterations: 2000, learning_rate_decay: true}"
+# (a -params policy_kwargs replaces the entry's whole dict).
+# The entries leave the local update's own settings (num_samples, kl_step, step bounds,
 # step_rule, noise smoothing) at their per-local defaults, so one entry serves every local update:
 #
 #   python scripts/train.py --algo mdgps --env gps/Insertion2D-v0 -params local:pilqr      # PILQR-MDGPS
