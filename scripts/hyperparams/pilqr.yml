@@ -39,8 +39,8 @@ gps/DoubleIntegrator-v0:
 
 # Run to convergence (80 iterations): the Plug target is the success rate *at convergence*. At 20 iterations the
 # exploration covariance is still falling ~12 % per iteration and the rollouts' success still rising (0.76-0.90).
-# At 160 iterations (seeds 0-1 only, results/pilqr/gps-Plug-v0/pilqr_it160_*) the final noisy rollouts give 0.91 and
-# 1.00 against 0.93 and 0.84 at 80: not 100 % either (results/pilqr.md, Reading).
+# At 160 iterations (results/pilqr/gps-Plug-v0/pilqr_it160_*) the final noisy rollouts give 0.964 +- 0.034 over the
+# 5 seeds (0.91, 1.00, 0.98, 0.94, 0.99) against 0.94 +- 0.055 at 80: not 100 % either (results/pilqr.md, Reading).
 gps/Plug-v0:
   <<: *pilqr-defaults
   n_timesteps: 640000         # 80 iterations
