@@ -25,6 +25,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from common import iteration_steps
 
 import envs  # noqa: F401  (registers gps/*)
 from gps_agents import ILQG, LQRFLM
@@ -68,11 +69,11 @@ def run(env_id: str, variant: str, seed: int, iterations: int) -> Path:
     from stable_baselines3.common.logger import configure
 
     agent.set_logger(configure(None, []))
-    M, N, T = agent.task.num_conditions, agent.num_samples, agent.task.horizon
+    M, N = agent.task.num_conditions, agent.num_samples
     rows = []
     started = time.time()
     for it in range(1, iterations + 1):
-        agent.learn(M * N * T, reset_num_timesteps=False, log_interval=0)
+        agent.learn(iteration_steps(agent), reset_num_timesteps=False, log_interval=0)
         v = dict(agent.logger.name_to_value)
         ev = evaluate_conditions(agent, lambda: gym.make(env_id), list(range(M)), episodes_per_condition=1)
         samples = agent.last_samples

@@ -40,7 +40,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
-from common import algos, load_hyperparams, mean_std, write_report
+from common import iteration_steps, load_hyperparams, make_agent, mean_std, write_report
 
 import envs  # noqa: F401  (registers gps/*)
 from gps_agents.evaluation import evaluate_conditions
@@ -132,21 +132,12 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
     th.set_num_threads(1)
     settings = dict(VARIANTS[variant])
     algo = settings.pop("algo", "mdgps")
-    hyperparams, source = load_hyperparams(algo, env_id)
-    hyperparams.pop("n_timesteps")
-    env_kwargs = hyperparams.pop("env_kwargs", None) or {}
-    if "policy_kwargs" in settings:
-        settings["policy_kwargs"] = {**hyperparams.get("policy_kwargs", {}), **settings["policy_kwargs"]}
-    hyperparams.update(settings)
+    agent, _, env_kwargs, source = make_agent(env_id, algo, seed, settings)
 
     def make_env():
         return gym.make(env_id, **env_kwargs)
 
-    agent = algos()[algo](env=make_env(), seed=seed, **hyperparams)
-    from stable_baselines3.common.logger import configure
-
-    agent.set_logger(configure(None, []))
-    M, N, T = agent.task.num_conditions, agent.num_samples, agent.task.horizon
+    M, N = agent.task.num_conditions, agent.num_samples
     test = [f"test:{j}" for j in HELD_OUT.get(env_id, range(make_env().unwrapped.num_test_conditions))]
     iterations = max(1, episodes // N)
     every = max(1, eval_every // N)
@@ -156,7 +147,7 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
     rows: list[dict] = []
     started = time.time()
     for it in range(1, iterations + 1):
-        agent.learn(M * N * T, reset_num_timesteps=False, log_interval=0)
+        agent.learn(iteration_steps(agent), reset_num_timesteps=False, log_interval=0)
         if it % every and it != iterations:
             continue
         v = agent.last_update_info

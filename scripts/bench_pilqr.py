@@ -36,7 +36,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from common import algos, load_hyperparams, mean_std, write_report
+from common import iteration_steps, make_agent, mean_std, write_report
 
 import envs  # noqa: F401  (registers gps/*)
 from gps_agents.evaluation import evaluate_conditions
@@ -86,24 +86,6 @@ def final_rollouts(agent, seed: int, noise_scale: float = 1.0) -> dict:
     return {"rollouts_per_condition": FINAL_ROLLOUTS, "smooth_noise": bool(h["smooth_noise"]),
             "rollout_success": float(per_condition.mean()), "per_condition_success": per_condition.tolist(),
             "cost_mean": float(samples.total_cost().mean())}
-
-
-def make_agent(env_id: str, agent_name: str, seed: int):
-    """One run's agent from its ``scripts/hyperparams`` entry, as ``scripts/train.py`` builds it, with a silent
-    logger → (agent, its budget in iterations, the entry's env kwargs, where the entry came from)."""
-    from stable_baselines3.common.logger import configure
-
-    hyperparams, source = load_hyperparams(agent_name, env_id)
-    budget = hyperparams.pop("n_timesteps")
-    env_kwargs = hyperparams.pop("env_kwargs", None) or {}
-    agent = algos()[agent_name](env=gym.make(env_id, **env_kwargs), seed=seed, **hyperparams)
-    agent.set_logger(configure(None, []))
-    return agent, max(1, budget // iteration_steps(agent)), env_kwargs, source
-
-
-def iteration_steps(agent) -> int:
-    """Env steps of one iteration: N samples of T steps from each of the M conditions."""
-    return agent.task.num_conditions * agent.num_samples * agent.task.horizon
 
 
 def run(env_id: str, agent_name: str, seed: int) -> Path:

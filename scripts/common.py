@@ -256,6 +256,32 @@ def load_hyperparams(algo: str, env_id: str, conf_file: str | None = None,
     return hyperparams, source
 
 
+def make_agent(env_id: str, algo: str, seed: int, overrides: dict[str, Any] | None = None):
+    """One benchmark run's agent: ``algo``'s ``scripts/hyperparams`` entry for ``env_id`` updated by ``overrides``
+    (their ``policy_kwargs`` merged into the entry's, not replacing them), built as ``scripts/train.py`` builds it,
+    with a silent logger.
+
+    :return: the agent, the entry's budget in iterations, the entry's env kwargs, and where the entry came from.
+    """
+    from stable_baselines3.common.logger import configure
+
+    hyperparams, source = load_hyperparams(algo, env_id)
+    budget = hyperparams.pop("n_timesteps")
+    env_kwargs = hyperparams.pop("env_kwargs", None) or {}
+    overrides = dict(overrides or {})
+    if "policy_kwargs" in overrides:
+        overrides["policy_kwargs"] = {**hyperparams.get("policy_kwargs", {}), **overrides["policy_kwargs"]}
+    hyperparams.update(overrides)
+    agent = algos()[algo](env=gym.make(env_id, **env_kwargs), seed=seed, **hyperparams)
+    agent.set_logger(configure(None, []))
+    return agent, max(1, budget // iteration_steps(agent)), env_kwargs, source
+
+
+def iteration_steps(agent) -> int:
+    """Env steps of one iteration of a trajectory agent: N samples of T steps from each of its M conditions."""
+    return agent.task.num_conditions * agent.num_samples * agent.task.horizon
+
+
 # ---------------------------------------------------------------------------------------------- misc
 def package_versions() -> dict[str, str]:
     """Versions of the packages a result depends on (for config.yml)."""

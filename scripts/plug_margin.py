@@ -23,7 +23,8 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from bench_pilqr import OUT, final_rollouts, iteration_steps, make_agent
+from bench_pilqr import OUT, final_rollouts
+from common import iteration_steps, make_agent
 
 import envs  # noqa: F401  (registers gps/*)
 

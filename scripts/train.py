@@ -40,6 +40,7 @@ from common import (
     add_env_kwargs_arg,
     check_env_id,
     env_folder_name,
+    iteration_steps,
     load_hyperparams,
     make_env_fn,
     next_run_folder,
@@ -248,8 +249,7 @@ def train(args: argparse.Namespace, argv: Sequence[str] | None = None) -> TrainR
 
     callbacks: list[BaseCallback] = []
     eval_env = None
-    iteration_steps = len(agent.task.conditions) * agent.num_samples * agent.task.horizon
-    eval_freq = iteration_steps if args.eval_freq is None else int(args.eval_freq)
+    eval_freq = iteration_steps(agent) if args.eval_freq is None else int(args.eval_freq)
     config["eval_freq"] = eval_freq
     if eval_freq > 0:
         if protocol:
