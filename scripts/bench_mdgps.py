@@ -97,6 +97,9 @@ VARIANTS["door_pilqr_decay"] = {**VARIANTS["door_pilqr"], "policy_kwargs": {"lea
 for _name in ("gps_net40", "lqr_flm_net40", "lqr_flm", "pilqr_n5_d10_kl05"):
     VARIANTS[f"{_name}_decay"] = {**VARIANTS[_name], "policy_kwargs": {**VARIANTS[_name].get("policy_kwargs", {}),
                                                                        "learning_rate_decay": True}}
+#: GPS on blind Insertion2D, annealed, with λ raised 10× faster (α = 1: the network's KL to the controllers stays at
+#: 10-200 nats with α = 0.1, against 0-5 for MDGPS)
+VARIANTS["gps_net40_decay_dual1"] = {**VARIANTS["gps_net40_decay"], "dual_rate": 1.0}
 #: the held-out conditions scored, where not all: blind Insertion2D's target is the positions inside the training
 #: square (test:0-4, the centre and the edge midpoints; test:5-8 lie beyond it)
 HELD_OUT = {"gps/Insertion2D-v0": [0, 1, 2, 3, 4]}
