@@ -2,6 +2,7 @@
 
     python scripts/bench_pilqr.py --env gps/PointMassWall-v0 gps/Insertion2D-v0 --seeds 0 1 2 3 4
     python scripts/bench_pilqr.py --report      # tables and the figure from the runs on disk
+    python scripts/bench_pilqr.py --env gps/Plug-v0 --agents pilqr --env-kwargs chamfer:0.001 --tag chamfer1mm
 
 Each agent runs with its hyperparameters from ``scripts/hyperparams/<agent>.yml`` (the env's entry; its
 ``n_timesteps`` is the budget), as ``scripts/train.py`` would. After every iteration the noise-free
@@ -36,7 +37,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from common import iteration_steps, make_agent, mean_std, write_report
+from common import add_env_kwargs_arg, iteration_steps, make_agent, mean_std, write_report
 
 import envs  # noqa: F401  (registers gps/*)
 from gps_agents.evaluation import evaluate_conditions
@@ -50,12 +51,16 @@ FINAL_WINDOW = 3
 FINAL_ROLLOUTS = 25  #: noisy rollouts of the final controllers per training condition
 
 
-def run_path(env_id: str, agent: str, seed: int) -> Path:
-    return OUT / env_id.replace("/", "-") / f"{agent}_seed{seed}.csv"
+def run_path(env_id: str, agent: str, seed: int, tag: str | None = None) -> Path:
+    """The run's CSV; a ``tag`` (a run with other env kwargs) goes between the agent and the seed, which keeps the
+    run out of the report's tables (they read ``<agent>_seed<k>.csv``)."""
+    name = agent if tag is None else f"{agent}_{tag}"
+    return OUT / env_id.replace("/", "-") / f"{name}_seed{seed}.csv"
 
 
-def final_path(env_id: str, agent: str, seed: int) -> Path:
-    return run_path(env_id, agent, seed).with_name(f"{agent}_seed{seed}_final.json")
+def final_path(env_id: str, agent: str, seed: int, tag: str | None = None) -> Path:
+    path = run_path(env_id, agent, seed, tag)
+    return path.with_name(f"{path.stem}_final.json")
 
 
 def final_rollouts(agent, seed: int, noise_scale: float = 1.0) -> dict:
@@ -88,15 +93,17 @@ def final_rollouts(agent, seed: int, noise_scale: float = 1.0) -> dict:
             "cost_mean": float(samples.total_cost().mean())}
 
 
-def run(env_id: str, agent_name: str, seed: int) -> Path:
-    """Train one agent on its YAML budget, evaluating the noise-free controllers after every iteration."""
-    path = run_path(env_id, agent_name, seed)
+def run(env_id: str, agent_name: str, seed: int, env_overrides: dict | None = None, tag: str | None = None) -> Path:
+    """Train one agent on its YAML budget, evaluating the noise-free controllers after every iteration
+    (``env_overrides``: env kwargs over the entry's, for a run written under ``tag``)."""
+    path = run_path(env_id, agent_name, seed, tag)
     if path.exists():
         print(f"skip {path.relative_to(ROOT)} (done)")
         return path
-    agent, iterations, env_kwargs, source = make_agent(env_id, agent_name, seed)
+    agent, iterations, env_kwargs, source = make_agent(env_id, agent_name, seed, env_overrides=env_overrides)
     M, N = agent.task.num_conditions, agent.num_samples
-    print(f"{env_id} {agent_name} seed {seed}: {iterations} iterations of {N} samples ({source})", flush=True)
+    print(f"{env_id} {agent_name} seed {seed}: {iterations} iterations of {N} samples ({source}; env kwargs "
+          f"{env_kwargs})", flush=True)
     rows = []
     started = time.time()
     for it in range(1, iterations + 1):
@@ -119,7 +126,7 @@ def run(env_id: str, agent_name: str, seed: int) -> Path:
     rollouts = final_rollouts(agent, seed)
     print(f"  final controllers, {FINAL_ROLLOUTS} noisy rollouts per condition: success "
           f"{rollouts['rollout_success']:.3f} {rollouts['per_condition_success']}", flush=True)
-    final_path(env_id, agent_name, seed).write_text(json.dumps(rollouts, indent=1) + "\n")
+    final_path(env_id, agent_name, seed, tag).write_text(json.dumps(rollouts, indent=1) + "\n")
     tmp = path.with_suffix(".tmp")
     with open(tmp, "w", newline="") as fh:
         writer = csv.DictWriter(fh, FIELDS)
@@ -253,12 +260,19 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     parser.add_argument("--report", action="store_true",
                         help="only write the tables and the figure (of every env with runs on disk)")
+    add_env_kwargs_arg(parser)
+    parser.add_argument("--tag", default=None,
+                        help="name the runs <agent>_<tag>_seed<k> (needed with --env-kwargs: such runs stay out of "
+                             "the report's tables)")
     args = parser.parse_args(argv)
+    if args.env_kwargs and not args.tag:
+        parser.error("--env-kwargs changes the task: give the runs a --tag too, so they do not pass for the "
+                     "entry's runs.")
     if not args.report:
         for env_id in args.env:
             for seed in args.seeds:
                 for agent in args.agents:
-                    run(env_id, agent, seed)
+                    run(env_id, agent, seed, args.env_kwargs, args.tag)
     report(envs_on_disk())  # every env with runs, so a run of one env never drops the others from the report
     return 0
 

@@ -256,10 +256,11 @@ def load_hyperparams(algo: str, env_id: str, conf_file: str | None = None,
     return hyperparams, source
 
 
-def make_agent(env_id: str, algo: str, seed: int, overrides: dict[str, Any] | None = None):
+def make_agent(env_id: str, algo: str, seed: int, overrides: dict[str, Any] | None = None,
+               env_overrides: dict[str, Any] | None = None):
     """One benchmark run's agent: ``algo``'s ``scripts/hyperparams`` entry for ``env_id`` updated by ``overrides``
-    (their ``policy_kwargs`` merged into the entry's, not replacing them), built as ``scripts/train.py`` builds it,
-    with a silent logger.
+    (their ``policy_kwargs`` merged into the entry's, not replacing them) and its env kwargs by ``env_overrides``
+    (key by key, as ``--env-kwargs``), built as ``scripts/train.py`` builds it, with a silent logger.
 
     :return: the agent, the entry's budget in iterations, the entry's env kwargs, and where the entry came from.
     """
@@ -267,7 +268,7 @@ def make_agent(env_id: str, algo: str, seed: int, overrides: dict[str, Any] | No
 
     hyperparams, source = load_hyperparams(algo, env_id)
     budget = hyperparams.pop("n_timesteps")
-    env_kwargs = hyperparams.pop("env_kwargs", None) or {}
+    env_kwargs = {**(hyperparams.pop("env_kwargs", None) or {}), **(env_overrides or {})}
     overrides = dict(overrides or {})
     if "policy_kwargs" in overrides:
         overrides["policy_kwargs"] = {**hyperparams.get("policy_kwargs", {}), **overrides["policy_kwargs"]}

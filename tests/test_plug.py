@@ -276,6 +276,51 @@ def test_aligned_plug_pushed_home_stops_at_the_housing(env):
         assert u.inserted(x) and u.site_positions(x)[2, 0] < WALL_X + 0.0025
 
 
+# --------------------------------------------------------------------------------------------- chamfer
+@pytest.fixture(scope="module")
+def chamfered():
+    e = gym.make(ENV_ID, chamfer=0.001)
+    yield e
+    e.close()
+
+
+def _ray_depth(u, y, z):
+    """How deep past the wall face a ray along +x at (y, z) first meets the outlet [m]."""
+    data = mujoco.MjData(u.model)
+    mujoco.mj_forward(u.model, data)
+    geom = np.array([-1], dtype=np.int32)
+    start = WALL_X - 0.01
+    dist = mujoco.mj_ray(u.model, data, np.array([start, y, z]), np.array([1.0, 0.0, 0.0]), None, 1, -1, geom)
+    return start + dist - WALL_X
+
+
+@pytest.mark.parametrize("direction", [(0, 1), (0, -1), (1, 0), (-1, 0)], ids=["+z", "-z", "+y", "-y"])
+def test_chamfer_bevels_each_hole_mouth_at_45_degrees(env, chamfered, direction):
+    """Off a hole's axis by half + e (0 < e < c), the outlet starts c − e deep: a 45° bevel from the mouth, c wider
+    than the hole, to the hole's side at c deep; beyond the bevel the face is at the wall, inside the hole a ray
+    passes to the back wall. Without the chamfer the face is square at the hole's side."""
+    u, c = chamfered.unwrapped, chamfered.unwrapped.chamfer
+    half = u.hole_half_width
+    for mouth in u.hole_mouths:
+        def depth(env_, off, mouth=mouth):
+            return _ray_depth(env_.unwrapped, mouth[1] + direction[0] * off, mouth[2] + direction[1] * off)
+        for e in np.linspace(0.1, 0.9, 5) * c:
+            assert depth(chamfered, half + e) == pytest.approx(c - e, abs=1e-9)
+            assert depth(env, half + e) == pytest.approx(0.0, abs=1e-9)
+        assert depth(chamfered, half + 1.2 * c) == pytest.approx(0.0, abs=1e-9)
+        assert depth(chamfered, half - 1e-4) > HOLE_DEPTH and depth(env, half - 1e-4) > HOLE_DEPTH
+
+
+def test_chamfer_is_off_by_default_and_bounded(env):
+    m = env.unwrapped.model
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, i) for i in range(m.ngeom)]
+    assert not any(n and n.startswith(("chamfer", "mouth")) for n in names)
+    with pytest.raises(ValueError, match="chamfer"):
+        gym.make(ENV_ID, chamfer=-0.001)
+    with pytest.raises(ValueError, match="chamfer"):
+        gym.make(ENV_ID, chamfer=0.006)
+
+
 def test_bang_bang_torques_stay_finite(env):
     u = env.unwrapped
     rng = np.random.default_rng(7)

@@ -55,18 +55,13 @@ XML = """
     <light pos="0.2 -0.8 1.6" dir="0.3 0.5 -1" diffuse="0.8 0.8 0.8"/>
     <light pos="0.0 0.8 1.0" dir="0.5 -0.5 -0.5" diffuse="0.3 0.3 0.3"/>
     <camera name="view" pos="{cam_pos}" xyaxes="{cam_xyaxes}"/>
-    <geom name="floor" type="plane" size="2 2 0.1" material="grid"/>
-    <geom name="face_top" class="outlet" pos="{face_x} 0 {top_z}" size="{face_hx} {extent} {top_hz}"/>
-    <geom name="face_bottom" class="outlet" pos="{face_x} 0 {bottom_z}" size="{face_hx} {extent} {bottom_hz}"/>
-    <geom name="face_left" class="outlet" pos="{face_x} {side_y} {outlet_z}" size="{face_hx} {side_hy} {half}"/>
-    <geom name="face_right" class="outlet" pos="{face_x} -{side_y} {outlet_z}" size="{face_hx} {side_hy} {half}"/>
-    <geom name="face_divider" class="outlet" pos="{face_x} 0 {outlet_z}" size="{face_hx} {divider_hy} {half}"/>
+    <geom name="floor" type="plane" size="2 2 0.1" material="grid"/>{face_geoms}
     <geom name="wall_back" class="wall" rgba="0.15 0.15 0.15 1" pos="{back_x} 0 {outlet_z}" size="0.025 {extent} {extent}"/>
     <geom name="cover_top" type="box" pos="{cover_x} 0 {cover_top_z}" size="0.001 0.035 0.012" rgba="0.98 0.98 0.96 1"/>
     <geom name="cover_bottom" type="box" pos="{cover_x} 0 {cover_bottom_z}" size="0.001 0.035 0.012" rgba="0.98 0.98 0.96 1"/>
     <geom name="cover_left" type="box" pos="{cover_x} 0.0275 {outlet_z}" size="0.001 0.0075 0.019" rgba="0.98 0.98 0.96 1"/>
     <geom name="cover_right" type="box" pos="{cover_x} -0.0275 {outlet_z}" size="0.001 0.0075 0.019" rgba="0.98 0.98 0.96 1"/>
-    <site name="hole_left" pos="{target_x} {hole_y} {outlet_z}" size="0.0015" rgba="0.1 0.8 0.1 1"/>
+{chamfer_geoms}    <site name="hole_left" pos="{target_x} {hole_y} {outlet_z}" size="0.0015" rgba="0.1 0.8 0.1 1"/>
     <site name="hole_right" pos="{target_x} -{hole_y} {outlet_z}" size="0.0015" rgba="0.1 0.8 0.1 1"/>
 """ + PR2_ARM + """\
                     <geom class="grip" fromto="{palm_end} {finger_y} 0 {tool} {finger_y} 0" size="0.008" mass="{m_finger}"/>
@@ -83,15 +78,68 @@ XML = """
 """ + PR2_ARM_END
 
 
+#: the five boxes of the outlet's face, the holes' sides of half width {half} between them (format fields: name, the
+#: boxes' x centre and half thickness, and the hole half width); each geom starts a line, as the XML places them
+FACE_BOXES = """
+    <geom name="{name}_top" class="outlet" pos="{x} 0 {top_z}" size="{hx} {extent} {top_hz}"/>
+    <geom name="{name}_bottom" class="outlet" pos="{x} 0 {bottom_z}" size="{hx} {extent} {bottom_hz}"/>
+    <geom name="{name}_left" class="outlet" pos="{x} {side_y} {outlet_z}" size="{hx} {side_hy} {half}"/>
+    <geom name="{name}_right" class="outlet" pos="{x} -{side_y} {outlet_z}" size="{hx} {side_hy} {half}"/>
+    <geom name="{name}_divider" class="outlet" pos="{x} 0 {outlet_z}" size="{hx} {divider_hy} {half}"/>"""
+MAX_CHAMFER = 0.005  #: the divider between the holes is 14.5 mm wide at clearance 0.25 mm
+
+
+def face_boxes(name: str, x: float, hx: float, half: float, extent: float) -> str:
+    """The outlet face's five boxes (top, bottom, the two sides and the divider) around two square holes of half
+    width ``half`` on the holes' axes, spanning ``x ± hx``."""
+    hole_y = PIN_SPACING / 2
+    side_lo = hole_y + half  # the side boxes start here (|y|)
+    return FACE_BOXES.format(
+        name=name, x=x, hx=hx, extent=extent, outlet_z=OUTLET_Z, half=half,
+        top_z=OUTLET_Z + (half + extent) / 2, top_hz=(extent - half) / 2,
+        bottom_z=OUTLET_Z - (half + extent) / 2, bottom_hz=(extent - half) / 2,
+        side_y=(side_lo + extent) / 2, side_hy=(extent - side_lo) / 2, divider_hy=hole_y - half)
+
+
+def chamfer_wedges(half: float, chamfer: float) -> str:
+    """Four 45° wedges per hole that bevel its mouth: the opening narrows from ``half + chamfer`` at the wall face
+    to ``half`` at ``chamfer`` deep. Each is a box rotated 45° whose face towards the hole is the bevel; its body
+    lies in the solid behind it, so only the corners where two bevels meet are left as a square countersink's."""
+    r = chamfer / np.sqrt(2)  # the bevel's half length and the box's half thickness
+    mid = half + chamfer / 2  # the bevel's midpoint from the hole axis
+    depth = WALL_X + chamfer / 2 + r / np.sqrt(2)  # x of the box centre: the bevel's midpoint moved r/√2 into the solid
+    q = np.pi / 4  # the model's angles are in radians
+    lines = []
+    for side, y0 in (("left", PIN_SPACING / 2), ("right", -PIN_SPACING / 2)):
+        off = mid + r / np.sqrt(2)
+        for edge, dy, dz, axis, angle in (("top", 0, 1, "0 1 0", -q), ("bottom", 0, -1, "0 1 0", q),
+                                          ("ypos", 1, 0, "0 0 1", q), ("yneg", -1, 0, "0 0 1", -q)):
+            size = f"{r:.9g} {half + chamfer:.9g} {r:.9g}" if dz else f"{r:.9g} {r:.9g} {half + chamfer:.9g}"
+            lines.append(f'    <geom name="chamfer_{side}_{edge}" class="outlet" pos="{depth:.9g} {y0 + dy * off:.9g} '
+                         f'{OUTLET_Z + dz * off:.9g}" axisangle="{axis} {angle:.12g}" size="{size}"/>')
+    return "".join("\n" + line for line in lines)
+
+
 def plug_xml(clearance: float = 0.00025, condim: int = 1, friction: float = 0.3, solref: float = 0.02, solimp=SOLIMP,
-             torque_limits=None, width: int = 480, height: int = 480) -> str:
-    """The MJCF model of the plug task (see the module docstring for the figures)."""
+             torque_limits=None, width: int = 480, height: int = 480, chamfer: float = 0.0) -> str:
+    """The MJCF model of the plug task (see the module docstring for the figures); ``chamfer`` > 0 bevels the
+    holes' mouths by that much at 45° (:func:`chamfer_wedges`)."""
+    if not 0.0 <= chamfer <= MAX_CHAMFER:
+        raise ValueError(f"chamfer must be in [0, {MAX_CHAMFER}] m, got {chamfer}.")
     limits = TORQUE_SCALE * PR2_GAINS if torque_limits is None else np.asarray(torque_limits, dtype=np.float64)
     damping = limits / MAX_JOINT_SPEED
     half = PIN_RADIUS + clearance  # half the hole's side
     extent = 0.6
     hole_y = PIN_SPACING / 2
-    side_lo = hole_y + half  # the side boxes start here (|y|)
+    # a chamfer: the face's boxes start `chamfer` deep, boxes round holes `chamfer` wider make the face in front of
+    # that, and the wedges bevel the step between the two. Those wider boxes span the whole depth (overlapping the
+    # face's): 1 mm thick, the housing pushed home sank 3.7 mm through them
+    face_geoms = face_boxes("face", WALL_X + chamfer + (HOLE_DEPTH - chamfer) / 2, (HOLE_DEPTH - chamfer) / 2, half,
+                            extent)
+    # (after the cover plate: the order the chamfered runs in results/pilqr/ were made with; a line each)
+    chamfer_geoms = "" if chamfer == 0 else (
+        face_boxes("mouth", WALL_X + HOLE_DEPTH / 2, HOLE_DEPTH / 2, half + chamfer, extent)
+        + chamfer_wedges(half, chamfer))[1:] + "\n"
     motors = "\n    ".join(f'<motor name="{j}" joint="{j}" ctrlrange="{-lim:.6g} {lim:.6g}"/>'
                            for j, lim in zip(JOINTS, limits, strict=True))
     hx, hy, hz = HOUSING
@@ -99,11 +147,8 @@ def plug_xml(clearance: float = 0.00025, condim: int = 1, friction: float = 0.3,
         width=width, height=height, armature=ARMATURE, condim=condim, friction=friction, solref=solref,
         solimp=" ".join(str(float(v)) for v in solimp), cam_pos=fmt_vector(CAMERA_POS),
         cam_xyaxes=fmt_vector(look_at(CAMERA_POS, CAMERA_TARGET)),
-        face_x=WALL_X + HOLE_DEPTH / 2, face_hx=HOLE_DEPTH / 2, extent=extent,
-        top_z=OUTLET_Z + (half + extent) / 2, top_hz=(extent - half) / 2,
-        bottom_z=OUTLET_Z - (half + extent) / 2, bottom_hz=(extent - half) / 2,
-        outlet_z=OUTLET_Z, half=half, side_y=(side_lo + extent) / 2, side_hy=(extent - side_lo) / 2,
-        divider_hy=hole_y - half, cover_x=WALL_X - 0.001, cover_top_z=OUTLET_Z + 0.031,
+        face_geoms=face_geoms, chamfer_geoms=chamfer_geoms, extent=extent, outlet_z=OUTLET_Z, cover_x=WALL_X - 0.001,
+        cover_top_z=OUTLET_Z + 0.031,
         cover_bottom_z=OUTLET_Z - 0.031, back_x=WALL_X + HOLE_DEPTH + 0.025, target_x=WALL_X + PIN_LENGTH, hole_y=hole_y,
         base_x=BASE[0], base_y=BASE[1], base_z=BASE[2], upper=UPPER_ARM, forearm=FOREARM, palm_end=TOOL - 0.06,
         tool=TOOL, finger_y=hy / 2 + 0.008, housing_cx=hx / 2, housing_h=fmt_vector((hx / 2, hy / 2, hz / 2)),

@@ -25,7 +25,10 @@ roots).
 c = ``clearance`` = 0.25 mm between the pin and each hole wall (kwarg), 25 mm deep (deeper than the pins,
 so the plug is fully inserted when its housing meets the wall). The face around and between the holes is
 made of five boxes, 25 mm thick, on a 5 cm back wall; the wall reaches 0.6 m beyond the outlet in every
-direction (a 70 × 62 mm cover plate round the outlet is drawn only). Every arm and plug geom collides with
+direction (a 70 × 62 mm cover plate round the outlet is drawn only). ``chamfer`` (kwarg, default 0: square
+edges) bevels each hole's mouth at 45°, as real outlets are: the opening is ``chamfer`` wider on every side at the
+face and narrows to the hole ``chamfer`` deep (four rotated boxes per hole on face boxes round the wider opening;
+the design note's "optional 1 mm chamfer"). Every arm and plug geom collides with
 the wall (not with the arm). Contacts (``condim=1``, frictionless by default; ``condim=3`` with
 ``friction`` is an option): ``solref = (0.02, 1)`` and ``solimp = (0.0001, 0.99, 0.001, 0.5, 2)``: the
 impedance rises over the first 1 mm of penetration, five times faster than in the peg tasks (whose 5 mm
@@ -117,6 +120,8 @@ class PlugEnv(MujocoTrajectoryEnv):
 
     :param horizon: steps per episode, T.
     :param clearance: gap between a pin and each wall of its hole [m] (the holes are 2·(0.002 + clearance) across).
+    :param chamfer: 45° bevel of the holes' mouths [m] (0: square edges, the default; at most 5 mm): a mouth
+        ``2·chamfer`` wider than the hole, narrowing to it ``chamfer`` deep, as real outlets have.
     :param train_offsets: ``(M, 2)`` arm-base offsets (Δy, Δz) of the training conditions [m].
     :param test_offsets: ``(M', 2)`` arm-base offsets of the test conditions [m].
     :param torque_limits: symmetric torque bounds of the seven joints [N·m] (default 10·PR2_GAINS); the joint
@@ -142,7 +147,8 @@ class PlugEnv(MujocoTrajectoryEnv):
     :param height: rendered image height.
     """
 
-    def __init__(self, horizon: int = 100, clearance: float = 0.00025, train_offsets=None, test_offsets=None,
+    def __init__(self, horizon: int = 100, clearance: float = 0.00025, chamfer: float = 0.0, train_offsets=None,
+                 test_offsets=None,
                  torque_limits=None, l1: float = 0.1, l2: float = 10.0, alpha: float = 1e-5,
                  final_multiplier: float = 10.0, action_weight: float = 1e-3, face_weight: float = 1.0,
                  approach_steps: int = 40, standoff: float = 0.005,
@@ -160,11 +166,11 @@ class PlugEnv(MujocoTrajectoryEnv):
         for name, off in (("train_offsets", self.train_offsets), ("test_offsets", self.test_offsets)):
             if off.ndim != 2 or off.shape[1] != 2 or len(off) == 0:
                 raise ValueError(f"{name} must have shape (n, 2) with n >= 1, got {off.shape}.")
-        xml = plug_xml(clearance, condim, friction, solref, solimp, torque_limits, width, height)
+        xml = plug_xml(clearance, condim, friction, solref, solimp, torque_limits, width, height, chamfer)
         super().__init__(xml, 5, horizon, list(SITES), len(self.train_offsets), len(self.test_offsets), render_mode,
                          width, height, "view", None if observation == "state" else 2 * len(JOINTS))
         self.observation = observation
-        self.clearance = float(clearance)
+        self.clearance, self.chamfer = float(clearance), float(chamfer)
         self.hole_half_width = PIN_RADIUS + self.clearance
         self.base_body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "base")
         self.base_position = self.model.body_pos[self.base_body_id].copy()
