@@ -93,14 +93,16 @@ def final_rollouts(agent, seed: int, noise_scale: float = 1.0) -> dict:
             "cost_mean": float(samples.total_cost().mean())}
 
 
-def run(env_id: str, agent_name: str, seed: int, env_overrides: dict | None = None, tag: str | None = None) -> Path:
-    """Train one agent on its YAML budget, evaluating the noise-free controllers after every iteration
-    (``env_overrides``: env kwargs over the entry's, for a run written under ``tag``)."""
+def run(env_id: str, agent_name: str, seed: int, env_overrides: dict | None = None, tag: str | None = None,
+        iterations: int | None = None) -> Path:
+    """Train one agent on its YAML budget (or ``iterations``), evaluating the noise-free controllers after every
+    iteration (``env_overrides``: env kwargs over the entry's; a run with either is written under ``tag``)."""
     path = run_path(env_id, agent_name, seed, tag)
     if path.exists():
         print(f"skip {path.relative_to(ROOT)} (done)")
         return path
-    agent, iterations, env_kwargs, source = make_agent(env_id, agent_name, seed, env_overrides=env_overrides)
+    agent, budget, env_kwargs, source = make_agent(env_id, agent_name, seed, env_overrides=env_overrides)
+    iterations = budget if iterations is None else iterations
     M, N = agent.task.num_conditions, agent.num_samples
     print(f"{env_id} {agent_name} seed {seed}: {iterations} iterations of {N} samples ({source}; env kwargs "
           f"{env_kwargs})", flush=True)
@@ -171,6 +173,31 @@ def final(values: np.ndarray) -> np.ndarray:
 def episodes_to_reach(episodes: np.ndarray, mean_curve: np.ndarray, target: float) -> float:
     hit = np.flatnonzero(mean_curve <= target)
     return float(episodes[hit[0]]) if hit.size else np.inf
+
+
+def tagged_groups(env_id: str) -> list[str]:
+    """The names ``<agent>_<tag>`` of the env's runs made with a ``--tag`` (or renamed so), in name order."""
+    folder = OUT / env_id.replace("/", "-")
+    names = {p.stem.rsplit("_seed", 1)[0] for p in folder.glob("*_seed*.csv")} if folder.exists() else set()
+    return sorted(n for n in names if n not in AGENTS and any(n.startswith(f"{a}_") for a in AGENTS))
+
+
+def tagged_runs_table(env_ids: list[str]) -> list[str]:
+    """Lines of a table of the runs outside the comparison (other budgets or env kwargs: see the Reading)."""
+    rows = []
+    for env_id in env_ids:
+        for name in tagged_groups(env_id):
+            runs = load_runs(env_id, name)
+            episodes, cost = curve(runs, "cost")
+            fresh = final_rollout_success(env_id, name)
+            per_seed = "–" if fresh is None else f"{mean_std(fresh)} ({', '.join(f'{v:.2f}' for v in fresh)})"
+            rows.append(f"| {env_id} | {name} | {len(runs)} | {episodes[-1]:.0f} | {mean_std(final(cost))} | "
+                        f"{mean_std(final(curve(runs, 'success')[1]))} | {per_seed} |")
+    if not rows:
+        return []
+    return ["", "Runs outside the comparison above (another budget or other env kwargs; the Reading says which):", "",
+            "| env | runs | seeds | episodes/cond | final cost | final success | final rollout success (per seed) |",
+            "|---|---|---|---|---|---|---|", *rows]
 
 
 def report(env_ids: list[str]) -> None:
@@ -249,6 +276,7 @@ def report(env_ids: list[str]) -> None:
                   f"{measure['lqr_flm']}) |"]
     lines += ["", "PI2's final cost is what it reaches within its budget (the episodes/cond column), not a converged "
               "value: on these machines 5 seeds × 4 envs of PI2 took most of the session."]
+    lines += tagged_runs_table(env_ids)
     write_report(ROOT / "results" / "pilqr.md", "\n".join(lines) + "\n")  # keeps a hand-written "## Reading"
     print("\n".join(lines))
 
@@ -264,15 +292,19 @@ def main(argv=None) -> int:
     parser.add_argument("--tag", default=None,
                         help="name the runs <agent>_<tag>_seed<k> (needed with --env-kwargs: such runs stay out of "
                              "the report's tables)")
+    parser.add_argument("--iterations", type=int, default=None,
+                        help="iterations instead of the entry's budget (needs --tag)")
     args = parser.parse_args(argv)
-    if args.env_kwargs and not args.tag:
-        parser.error("--env-kwargs changes the task: give the runs a --tag too, so they do not pass for the "
-                     "entry's runs.")
+    if (args.env_kwargs or args.iterations) and not args.tag:
+        parser.error("--env-kwargs and --iterations change the run: give the runs a --tag too, so they do not pass "
+                     "for the entry's runs.")
+    if args.iterations is not None and args.iterations < 1:
+        parser.error(f"--iterations must be at least 1, got {args.iterations}.")
     if not args.report:
         for env_id in args.env:
             for seed in args.seeds:
                 for agent in args.agents:
-                    run(env_id, agent, seed, args.env_kwargs, args.tag)
+                    run(env_id, agent, seed, args.env_kwargs, args.tag, args.iterations)
     report(envs_on_disk())  # every env with runs, so a run of one env never drops the others from the report
     return 0
 

@@ -76,3 +76,28 @@ def test_report_reads_final_rollouts_only_when_every_seed_has_them(tmp_path, mon
     bench_pilqr.final_path(ENV, "pilqr", 1).write_text(json.dumps({"rollout_success": 1.0}))
     assert bench_pilqr.final_rollout_success(ENV, "pilqr").tolist() == [0.5, 1.0]
     assert bench_pilqr.final_rollout_success(ENV, "lqr_flm") is None
+
+
+def test_tagged_runs_stay_out_of_the_comparison_and_get_their_own_table(tmp_path, monkeypatch):
+    monkeypatch.setattr(bench_pilqr, "OUT", tmp_path)
+    rows = "iteration,episodes_per_condition,cost,success\n1,10,-1.0,0.5\n2,20,-2.0,1.0\n"
+    for seed in (0, 1):
+        bench_pilqr.run_path(ENV, "pilqr", seed).parent.mkdir(parents=True, exist_ok=True)
+        bench_pilqr.run_path(ENV, "pilqr", seed).write_text(rows)
+        bench_pilqr.run_path(ENV, "pilqr", seed, tag="chamfer1mm").write_text(rows)
+        bench_pilqr.final_path(ENV, "pilqr", seed, tag="chamfer1mm").write_text(
+            json.dumps({"rollout_success": 0.25 * (seed + 1)}))
+    assert bench_pilqr.run_path(ENV, "pilqr", 0, tag="chamfer1mm").name == "pilqr_chamfer1mm_seed0.csv"
+    assert len(bench_pilqr.load_runs(ENV, "pilqr")) == 2  # the tagged runs are not the agent's
+    assert bench_pilqr.final_rollout_success(ENV, "pilqr") is None
+    assert bench_pilqr.tagged_groups(ENV) == ["pilqr_chamfer1mm"]
+    table = bench_pilqr.tagged_runs_table([ENV])
+    assert len(table) == 6 and table[-1].startswith(f"| {ENV} | pilqr_chamfer1mm | 2 | 20 |")
+    assert "(0.25, 0.50)" in table[-1]
+
+
+def test_a_changed_run_needs_a_tag():
+    with pytest.raises(SystemExit):
+        bench_pilqr.main(["--env", ENV, "--env-kwargs", "chamfer:0.001"])
+    with pytest.raises(SystemExit):
+        bench_pilqr.main(["--env", ENV, "--iterations", "3"])
