@@ -97,6 +97,12 @@ VARIANTS["door_pilqr_decay"] = {**VARIANTS["door_pilqr"], "policy_kwargs": {"lea
 for _name in ("gps_net40", "lqr_flm_net40", "lqr_flm", "pilqr_n5_d10_kl05"):
     VARIANTS[f"{_name}_decay"] = {**VARIANTS[_name], "policy_kwargs": {**VARIANTS[_name].get("policy_kwargs", {}),
                                                                        "learning_rate_decay": True}}
+#: Reacher, annealed, with 4x the samples per fit (Adam minibatches of 256): PILQR-MDGPS's own rollouts succeed more
+#: often than LQR-FLM-MDGPS's (5-seed means 0.45 against 0.33 at 120 episodes/cond, 0.70 against 0.63 at 240) while
+#: its network lags and its KL to the controllers is twice as large: the fit looked like PILQR-MDGPS's bottleneck
+for _name in ("lqr_flm_decay", "pilqr_n5_d10_kl05_decay"):
+    VARIANTS[f"{_name}_b256"] = {**VARIANTS[_name], "policy_kwargs": {**VARIANTS[_name]["policy_kwargs"],
+                                                                      "batch_size": 256}}
 #: GPS on blind Insertion2D, annealed, with λ raised 10× faster (α = 1: the network's KL to the controllers stays at
 #: 10-200 nats with α = 0.1, against 0-5 for MDGPS)
 VARIANTS["gps_net40_decay_dual1"] = {**VARIANTS["gps_net40_decay"], "dual_rate": 1.0}
