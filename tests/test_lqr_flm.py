@@ -145,6 +145,7 @@ def test_kl_step_can_keep_the_anchor_of_a_condition_without_pd_solution():
         np.testing.assert_array_equal(getattr(kept.controller, name)[1], getattr(prev, name)[1])
     assert kept.kl[1] == 0.0 and not kept.converged[1] and kept.eta[1] == 1.0  # its warm start, for the next search
     np.testing.assert_array_equal(kept.kept, [False, True, False])
+    assert kept.passes[1] > 10  # the passes it spent raising η towards max_eta are counted, not reported as 0
     for m in (0, 2):  # the other conditions take their step as before
         np.testing.assert_array_equal(kept.controller.K[m], plain.controller.K[m])
         assert kept.kl[m] == plain.kl[m] and kept.converged[m]

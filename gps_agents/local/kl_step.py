@@ -35,7 +35,14 @@ from gps_agents.parallel import condition_map
 
 
 class PDSearchError(RuntimeError):
-    """No positive-definite solution was found even for a very large η."""
+    """No positive-definite solution was found even for a very large η.
+
+    :param passes: backward passes spent on the search before giving up (reported for a kept condition).
+    """
+
+    def __init__(self, message: str, passes: int = 0) -> None:
+        super().__init__(message)
+        self.passes = int(passes)
 
 
 def warn_if_kept(kept: np.ndarray, iteration: int | None) -> None:
@@ -114,12 +121,12 @@ def kl_constrained_step(prev: LinearGaussianController, dynamics: list[LinearGau
         try:
             return (*_condition_step(prev[m], dynamics[m], surrogate(m), float(epsilon[m]), float(eta0[m]), min_eta,
                                      max_eta, max_iter, del0, tol, m, iteration), False)
-        except PDSearchError:
+        except PDSearchError as err:
             if not keep_if_no_pd:
                 raise
             # its warm start, not max_eta: a search that starts at max_eta fails at once (the PD fix's first
             # increment is 0.1 η), so the condition would be kept again in every later iteration
-            return prev[m], float(np.clip(eta0[m], min_eta, max_eta)), 0.0, 0, False, True
+            return prev[m], float(np.clip(eta0[m], min_eta, max_eta)), 0.0, err.passes, False, True
 
     steps = condition_map(condition, len(dynamics))
     controllers, eta, kl, passes, converged, kept = zip(*steps, strict=True)
@@ -134,7 +141,11 @@ def _condition_step(prev, dyn, surrogate, epsilon, eta, min_eta, max_eta, max_it
     lo, hi = min_eta, max_eta
     best, kl, passes, done = prev, np.inf, 0, False
     for _ in range(max_iter):
-        best, eta, extra, last_failed = _pd_backward(surrogate, dyn.F, dyn.f, eta, max_eta, del0, m, iteration)
+        try:
+            best, eta, extra, last_failed = _pd_backward(surrogate, dyn.F, dyn.f, eta, max_eta, del0, m, iteration)
+        except PDSearchError as err:
+            err.passes += passes  # the passes of the bisection so far, for the kept condition's log
+            raise
         if np.isfinite(last_failed):  # η at or below a value that failed the PD test is never tried again
             lo = max(lo, last_failed)
         passes += 1 + extra
@@ -177,5 +188,4 @@ def _pd_backward(surrogate, F, f, eta, max_eta, del0, condition, iteration):
             raise PDSearchError(
                 f"Condition {condition}{where}: no positive-definite LQR solution even for η = {max_eta:g} (failing "
                 f"step {int(result.failed_step)}). The cost or the fitted dynamics are not usable there: check for "
-                "NaN/Inf in the samples or a non-convex cost term."
-            )
+                "NaN/Inf in the samples or a non-convex cost term.", passes=extra)
