@@ -41,6 +41,8 @@ gps/DoubleIntegrator-v0:
 # exploration covariance is still falling ~12 % per iteration and the rollouts' success still rising (0.76-0.90).
 # At 160 iterations (results/pilqr/gps-Plug-v0/pilqr_it160_*) the final noisy rollouts give 0.964 +- 0.034 over the
 # 5 seeds (0.91, 1.00, 0.98, 0.94, 0.99) against 0.94 +- 0.055 at 80: not 100 % either (results/pilqr.md, Reading).
+# With the holes chamfered 1 mm (scripts/bench_pilqr.py --env-kwargs chamfer:0.001 --tag chamfer1mm): 0.976 +- 0.027
+# at 80 iterations and 0.976 +- 0.039 at 160 (2 and 3 of 5 seeds at 100 %).
 gps/Plug-v0:
   <<: *pilqr-defaults
   n_timesteps: 640000         # 80 iterations
