@@ -103,6 +103,12 @@ for _name in ("gps_net40", "lqr_flm_net40", "lqr_flm", "pilqr_n5_d10_kl05"):
 for _name in ("lqr_flm_decay", "pilqr_n5_d10_kl05_decay"):
     VARIANTS[f"{_name}_b256"] = {**VARIANTS[_name], "policy_kwargs": {**VARIANTS[_name]["policy_kwargs"],
                                                                       "batch_size": 256}}
+#: Reacher, annealed: PILQR-MDGPS with PI2's KL threshold halved again (0.25 nats: weights nearer uniform, so less of
+#: the 5 samples' noise in its controllers' means, which the network fits 1.6x worse than LQR-FLM-MDGPS's), and
+#: LQR-FLM-MDGPS with PILQR's total KL per step (0.3 T, the mean of PILQR's 0.4 -> 0.2 schedule, against 0.2 T),
+#: so that a gain from the larger LQR step alone shows on both
+VARIANTS["pilqr_n5_d10_kl025_decay"] = {**VARIANTS["pilqr_n5_d10_kl05_decay"], "kl_threshold": 0.25}
+VARIANTS["lqr_flm_kl03_decay"] = {**VARIANTS["lqr_flm_decay"], "kl_step": 0.3}
 #: GPS on blind Insertion2D, annealed, with λ raised 10× faster (α = 1: the network's KL to the controllers stays at
 #: 10-200 nats with α = 0.1, against 0-5 for MDGPS)
 VARIANTS["gps_net40_decay_dual1"] = {**VARIANTS["gps_net40_decay"], "dual_rate": 1.0}
