@@ -10,7 +10,8 @@ defaults otherwise: ``pilqr`` is PILQR-MDGPS with its own step rule (``res_perce
 original PILQR tasks' covariance damping 10; ``pilqr_n5_d10_kl05``: and PI2's KL threshold 0.5); ``gps`` and ``gps_net40`` are
 ``GPS`` with its entry of ``scripts/hyperparams/gps.yml`` (the latter with one hidden layer of 40), and
 ``lqr_flm_net40`` LQR-FLM-MDGPS with that one hidden layer of 40; a ``_decay`` suffix anneals the network's Adam
-step size to 0 over each fit (``policy_kwargs: {learning_rate_decay: true}``). The budget is
+step size to 0 over each fit (``policy_kwargs: {learning_rate_decay: true}``); the comments at ``VARIANTS`` say what
+the rest change (``_b256``, ``kl025``, ``kl03``, ``dual1``, the door settings). The budget is
 ``--episodes`` per training condition. Every ``--eval-every`` episodes per condition the *deterministic network*
 (``predict``, the mean action) is evaluated on the training conditions and on the env's held-out test
 conditions (Reacher: 300 random targets; blind Insertion2D: the 5 inside the training square), one episode
