@@ -14,7 +14,9 @@ At the end of a run the final controllers are also rolled out ``FINAL_ROLLOUTS``
 condition *with* their exploration noise, drawn as the agent draws it in training (smoothed in time where the
 agent's ``smooth_noise`` is on, as LQR-FLM's default), through the training sampler, from a generator seeded
 with the run's seed:
-the share that succeeds is the *final rollout success*, written beside the CSV as ``<agent>_seed<k>_final.json``.
+the share that succeeds is the *final rollout success*, written beside the CSV as ``<agent>_seed<k>_final.json``
+(with the run's env kwargs and iterations). Runs with ``--env-kwargs`` or ``--iterations`` need a ``--tag`` and are
+named ``<agent>_<tag>_seed<k>``; the report lists them apart from the comparison.
 It is the success rate at convergence that the Plug target asks for, measured on fresh rollouts of the
 controllers that training ends with (the last iteration's samples come from the controllers before it).
 
@@ -31,6 +33,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -49,11 +52,12 @@ FIELDS = ["iteration", "env_steps", "episodes_per_condition", "cost", "success",
           "sample_cost", "sample_success", "sample_s", "update_s", "residual_ratio", "kl", "step_mult"]
 FINAL_WINDOW = 3
 FINAL_ROLLOUTS = 25  #: noisy rollouts of the final controllers per training condition
+TAG = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")  #: a --tag: one file-name part, never containing "seed"
 
 
 def run_path(env_id: str, agent: str, seed: int, tag: str | None = None) -> Path:
-    """The run's CSV; a ``tag`` (a run with other env kwargs) goes between the agent and the seed, which keeps the
-    run out of the report's tables (they read ``<agent>_seed<k>.csv``)."""
+    """The run's CSV; a ``tag`` (a run with other env kwargs or another budget) goes between the agent and the seed,
+    which keeps the run out of the report's comparison (it reads ``<agent>_seed<k>.csv``)."""
     name = agent if tag is None else f"{agent}_{tag}"
     return OUT / env_id.replace("/", "-") / f"{name}_seed{seed}.csv"
 
@@ -128,6 +132,7 @@ def run(env_id: str, agent_name: str, seed: int, env_overrides: dict | None = No
     rollouts = final_rollouts(agent, seed)
     print(f"  final controllers, {FINAL_ROLLOUTS} noisy rollouts per condition: success "
           f"{rollouts['rollout_success']:.3f} {rollouts['per_condition_success']}", flush=True)
+    rollouts.update(env_kwargs=env_kwargs, iterations=iterations)  # what the run was, for a tag reused by mistake
     final_path(env_id, agent_name, seed, tag).write_text(json.dumps(rollouts, indent=1) + "\n")
     tmp = path.with_suffix(".tmp")
     with open(tmp, "w", newline="") as fh:
@@ -140,9 +145,17 @@ def run(env_id: str, agent_name: str, seed: int, env_overrides: dict | None = No
 
 
 # ----------------------------------------------------------------------------- report
+def run_files(env_id: str, name: str) -> list[tuple[int, Path]]:
+    """``(seed, CSV)`` of every run named ``<name>_seed<k>.csv`` (``name``: an agent, or an agent and its tag), by
+    seed."""
+    folder = OUT / env_id.replace("/", "-")
+    found = [(re.fullmatch(rf"{re.escape(name)}_seed(\d+)", p.stem), p) for p in folder.glob(f"{name}_seed*.csv")]
+    return sorted((int(m.group(1)), p) for m, p in found if m)
+
+
 def load_runs(env_id: str, agent: str) -> list[list[dict]]:
     runs = []
-    for path in sorted((OUT / env_id.replace("/", "-")).glob(f"{agent}_seed*.csv")):
+    for _, path in run_files(env_id, agent):
         with open(path) as fh:
             runs.append([{k: (json.loads(v) if k == "per_condition_success" else float(v) if v not in ("", "None")
                               else np.nan) for k, v in row.items()} for row in csv.DictReader(fh)])
@@ -151,8 +164,7 @@ def load_runs(env_id: str, agent: str) -> list[list[dict]]:
 
 def final_rollout_success(env_id: str, agent: str) -> np.ndarray | None:
     """Each seed's final rollout success, or None unless every seed of the agent on the env has it."""
-    seeds = [int(p.stem.split("seed")[1]) for p in sorted((OUT / env_id.replace("/", "-")).glob(f"{agent}_seed*.csv"))]
-    paths = [final_path(env_id, agent, k) for k in seeds]
+    paths = [final_path(env_id, agent, k) for k, _ in run_files(env_id, agent)]
     if not paths or not all(p.exists() for p in paths):
         return None
     return np.array([json.loads(p.read_text())["rollout_success"] for p in paths])
@@ -178,7 +190,8 @@ def episodes_to_reach(episodes: np.ndarray, mean_curve: np.ndarray, target: floa
 def tagged_groups(env_id: str) -> list[str]:
     """The names ``<agent>_<tag>`` of the env's runs made with a ``--tag`` (or renamed so), in name order."""
     folder = OUT / env_id.replace("/", "-")
-    names = {p.stem.rsplit("_seed", 1)[0] for p in folder.glob("*_seed*.csv")} if folder.exists() else set()
+    stems = [re.fullmatch(r"(.+)_seed\d+", p.stem) for p in folder.glob("*_seed*.csv")] if folder.exists() else []
+    names = {m.group(1) for m in stems if m}
     return sorted(n for n in names if n not in AGENTS and any(n.startswith(f"{a}_") for a in AGENTS))
 
 
@@ -298,6 +311,9 @@ def main(argv=None) -> int:
     if (args.env_kwargs or args.iterations) and not args.tag:
         parser.error("--env-kwargs and --iterations change the run: give the runs a --tag too, so they do not pass "
                      "for the entry's runs.")
+    if args.tag is not None and (not TAG.fullmatch(args.tag) or "seed" in args.tag.lower()):
+        parser.error(f"--tag {args.tag!r}: use letters, digits, '.', '_' and '-' only, not starting with one of the "
+                     "last three and without 'seed' (the file names end in _seed<k>).")
     if args.iterations is not None and args.iterations < 1:
         parser.error(f"--iterations must be at least 1, got {args.iterations}.")
     if not args.report:

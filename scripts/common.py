@@ -262,7 +262,8 @@ def make_agent(env_id: str, algo: str, seed: int, overrides: dict[str, Any] | No
     (their ``policy_kwargs`` merged into the entry's, not replacing them) and its env kwargs by ``env_overrides``
     (key by key, as ``--env-kwargs``), built as ``scripts/train.py`` builds it, with a silent logger.
 
-    :return: the agent, the entry's budget in iterations, the entry's env kwargs, and where the entry came from.
+    :return: the agent, the entry's budget in iterations, the env kwargs it was built with (the entry's updated by
+        ``env_overrides``), and where the entry came from.
     """
     from stable_baselines3.common.logger import configure
 

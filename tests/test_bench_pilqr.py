@@ -96,8 +96,24 @@ def test_tagged_runs_stay_out_of_the_comparison_and_get_their_own_table(tmp_path
     assert "(0.25, 0.50)" in table[-1]
 
 
-def test_a_changed_run_needs_a_tag():
-    with pytest.raises(SystemExit):
-        bench_pilqr.main(["--env", ENV, "--env-kwargs", "chamfer:0.001"])
-    with pytest.raises(SystemExit):
-        bench_pilqr.main(["--env", ENV, "--iterations", "3"])
+def test_a_changed_run_needs_a_good_tag(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(bench_pilqr, "OUT", tmp_path)  # were the checks to fail, nothing lands in results/
+    monkeypatch.setattr(bench_pilqr, "ROOT", tmp_path)
+    for argv, message in ((["--env-kwargs", "chamfer:0.001"], "give the runs a --tag"),
+                          (["--iterations", "3"], "give the runs a --tag"),
+                          (["--iterations", "3", "--tag", "seedfix"], "without 'seed'"),
+                          (["--iterations", "3", "--tag", "a/b"], "letters, digits")):
+        with pytest.raises(SystemExit):
+            bench_pilqr.main(["--env", ENV, *argv])
+        assert message in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
+def test_runs_are_found_by_their_exact_name(tmp_path, monkeypatch):
+    monkeypatch.setattr(bench_pilqr, "OUT", tmp_path)
+    folder = tmp_path / ENV.replace("/", "-")
+    folder.mkdir()
+    for name in ("pilqr_seed0", "pilqr_seed10", "pilqr_seed2", "pilqr_it160_seed0", "pilqr_seed1_margin"):
+        (folder / f"{name}.csv").write_text("iteration\n1\n")
+    assert [k for k, _ in bench_pilqr.run_files(ENV, "pilqr")] == [0, 2, 10]  # by seed, not the tagged ones
+    assert bench_pilqr.tagged_groups(ENV) == ["pilqr_it160"]

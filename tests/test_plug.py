@@ -319,6 +319,8 @@ def test_chamfer_is_off_by_default_and_bounded(env):
         gym.make(ENV_ID, chamfer=-0.001)
     with pytest.raises(ValueError, match="chamfer"):
         gym.make(ENV_ID, chamfer=0.006)
+    with pytest.raises(ValueError, match="divider"):  # wide holes leave a thin divider
+        gym.make(ENV_ID, clearance=0.003, chamfer=0.005)
 
 
 def test_bang_bang_torques_stay_finite(env):

@@ -86,7 +86,7 @@ FACE_BOXES = """
     <geom name="{name}_left" class="outlet" pos="{x} {side_y} {outlet_z}" size="{hx} {side_hy} {half}"/>
     <geom name="{name}_right" class="outlet" pos="{x} -{side_y} {outlet_z}" size="{hx} {side_hy} {half}"/>
     <geom name="{name}_divider" class="outlet" pos="{x} 0 {outlet_z}" size="{hx} {divider_hy} {half}"/>"""
-MAX_CHAMFER = 0.005  #: the divider between the holes is 14.5 mm wide at clearance 0.25 mm
+MAX_CHAMFER = 0.005  #: at most this, and less than half the divider between the holes (7.25 mm at 0.25 mm clearance)
 
 
 def face_boxes(name: str, x: float, hx: float, half: float, extent: float) -> str:
@@ -126,6 +126,10 @@ def plug_xml(clearance: float = 0.00025, condim: int = 1, friction: float = 0.3,
     holes' mouths by that much at 45° (:func:`chamfer_wedges`)."""
     if not 0.0 <= chamfer <= MAX_CHAMFER:
         raise ValueError(f"chamfer must be in [0, {MAX_CHAMFER}] m, got {chamfer}.")
+    divider_half = PIN_SPACING / 2 - PIN_RADIUS - clearance
+    if chamfer >= divider_half:
+        raise ValueError(f"chamfer {chamfer} m would cut through the {2 * divider_half:.4g} m divider between the holes "
+                         f"at clearance {clearance} m; use a chamfer below {divider_half:.4g} m.")
     limits = TORQUE_SCALE * PR2_GAINS if torque_limits is None else np.asarray(torque_limits, dtype=np.float64)
     damping = limits / MAX_JOINT_SPEED
     half = PIN_RADIUS + clearance  # half the hole's side

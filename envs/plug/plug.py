@@ -120,8 +120,6 @@ class PlugEnv(MujocoTrajectoryEnv):
 
     :param horizon: steps per episode, T.
     :param clearance: gap between a pin and each wall of its hole [m] (the holes are 2·(0.002 + clearance) across).
-    :param chamfer: 45° bevel of the holes' mouths [m] (0: square edges, the default; at most 5 mm): a mouth
-        ``2·chamfer`` wider than the hole, narrowing to it ``chamfer`` deep, as real outlets have.
     :param train_offsets: ``(M, 2)`` arm-base offsets (Δy, Δz) of the training conditions [m].
     :param test_offsets: ``(M', 2)`` arm-base offsets of the test conditions [m].
     :param torque_limits: symmetric torque bounds of the seven joints [N·m] (default 10·PR2_GAINS); the joint
@@ -145,16 +143,18 @@ class PlugEnv(MujocoTrajectoryEnv):
     :param render_mode: ``None`` or ``"rgb_array"``.
     :param width: rendered image width.
     :param height: rendered image height.
+    :param chamfer: 45° bevel of the holes' mouths [m] (0: square edges, the default; at most 5 mm and less than
+        half the divider between the holes): a mouth ``2·chamfer`` wider than the hole, narrowing to it ``chamfer``
+        deep, as real outlets have.
     """
 
-    def __init__(self, horizon: int = 100, clearance: float = 0.00025, chamfer: float = 0.0, train_offsets=None,
-                 test_offsets=None,
+    def __init__(self, horizon: int = 100, clearance: float = 0.00025, train_offsets=None, test_offsets=None,
                  torque_limits=None, l1: float = 0.1, l2: float = 10.0, alpha: float = 1e-5,
                  final_multiplier: float = 10.0, action_weight: float = 1e-3, face_weight: float = 1.0,
                  approach_steps: int = 40, standoff: float = 0.005,
                  penalty: str = "log", success_depth: float = SUCCESS_DEPTH, condim: int = 1, friction: float = 0.3,
                  solref: float = 0.02, solimp=SOLIMP, observation: str = "state", render_mode: str | None = None,
-                 width: int = 480, height: int = 480) -> None:
+                 width: int = 480, height: int = 480, chamfer: float = 0.0) -> None:
         if observation not in OBSERVATIONS:
             raise ValueError(f"Unknown observation {observation!r}; use one of {OBSERVATIONS}.")
         if penalty not in ("log", "sqrt"):
