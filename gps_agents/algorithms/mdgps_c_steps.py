@@ -30,6 +30,14 @@ class MDGPSCSteps:
     """The three C-steps of :class:`~gps_agents.algorithms.mdgps.MDGPS`, which supplies ``hyper``, ``eta``,
     ``step_mult``, ``kl_schedule``, the step-multiplier schedules and ``iteration``."""
 
+    def _step_around(self, step_fn, anchor, sampler):
+        """``step_fn(anchor, conditions, keep_if_no_pd=False)`` around π̄, a condition with no PD step there around
+        its sampling controllers, one with none around either kept (with a warning) → (step, fell_back, kept)."""
+        step, fell_back, kept = anchored_step(step_fn, anchor, sampler,
+                                              keep_step=lambda a, idx: step_fn(a, idx, keep_if_no_pd=True))
+        warn_if_kept(kept, self.iteration)
+        return step, fell_back, kept
+
     def _c_step_lqr_flm(self, samples, sampler, anchor, dynamics, cost) -> CStepResult:
         epsilon = self.kl_schedule.sum() * self.step_mult
 
@@ -37,10 +45,7 @@ class MDGPSCSteps:
             return kl_constrained_step(a, [dynamics[i] for i in idx], cost.Cm[idx], cost.cv[idx], epsilon[idx],
                                        self.eta[idx], iteration=self.iteration, keep_if_no_pd=keep_if_no_pd)
 
-        # a condition with no PD step around either anchor keeps the sampling controllers for this iteration
-        step, fell_back, kept = anchored_step(step_fn, anchor, sampler,
-                                              keep_step=lambda a, idx: step_fn(a, idx, keep_if_no_pd=True))
-        warn_if_kept(kept, self.iteration)
+        step, fell_back, kept = self._step_around(step_fn, anchor, sampler)
         self.eta = step.eta
         return step.controller, kept, {
             "train/kl": float(np.mean(step.kl)), "train/kl_target": float(np.mean(epsilon)),
@@ -60,10 +65,7 @@ class MDGPSCSteps:
             return lqr_step(a, [dynamics[i] for i in idx], QuadraticCost(*(part[idx] for part in cost)), epsilon[idx],
                             self.eta[idx], h["cons_per_step"], self.iteration, keep_if_no_pd)[0]
 
-        # as in the LQR-FLM C-step: no PD step around either anchor keeps the sampling controllers' LQR half
-        step, fell_back, kept = anchored_step(step_fn, anchor, sampler,
-                                              keep_step=lambda a, idx: step_fn(a, idx, keep_if_no_pd=True))
-        warn_if_kept(kept, self.iteration)
+        step, fell_back, kept = self._step_around(step_fn, anchor, sampler)  # a kept condition: the sampler's LQR half
         kl_total = step.kl.sum(-1) if h["cons_per_step"] else step.kl
         self.eta = step.eta
         new, temperatures, weights_kl = residual_pi2(step.controller, samples.cost, residual, samples.noise,
