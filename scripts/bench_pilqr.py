@@ -40,7 +40,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from common import add_env_kwargs_arg, iteration_steps, make_agent, mean_std, write_report
+from common import add_env_kwargs_arg, env_folder_name, iteration_steps, make_agent, mean_std, write_report
 
 import envs  # noqa: F401  (registers gps/*)
 from gps_agents.evaluation import evaluate_conditions
@@ -53,13 +53,26 @@ FIELDS = ["iteration", "env_steps", "episodes_per_condition", "cost", "success",
 FINAL_WINDOW = 3
 FINAL_ROLLOUTS = 25  #: noisy rollouts of the final controllers per training condition
 TAG = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")  #: a --tag: one file-name part, never containing "seed"
+RUN_NAME = re.compile(r"(.+)_seed(\d+)")  #: a run CSV's stem: <agent>[_<tag>]_seed<k>
+
+
+def env_dir(env_id: str) -> Path:
+    """The folder of an env's runs."""
+    return OUT / env_folder_name(env_id)
+
+
+def named_runs(env_id: str) -> list[tuple[str, int, Path]]:
+    """``(name, seed, CSV)`` of every run of the env, ``name`` being ``<agent>`` or ``<agent>_<tag>``."""
+    folder = env_dir(env_id)
+    matches = [(RUN_NAME.fullmatch(p.stem), p) for p in folder.glob("*_seed*.csv")] if folder.exists() else []
+    return [(m.group(1), int(m.group(2)), p) for m, p in matches if m]
 
 
 def run_path(env_id: str, agent: str, seed: int, tag: str | None = None) -> Path:
     """The run's CSV; a ``tag`` (a run with other env kwargs or another budget) goes between the agent and the seed,
     which keeps the run out of the report's comparison (it reads ``<agent>_seed<k>.csv``)."""
     name = agent if tag is None else f"{agent}_{tag}"
-    return OUT / env_id.replace("/", "-") / f"{name}_seed{seed}.csv"
+    return env_dir(env_id) / f"{name}_seed{seed}.csv"
 
 
 def final_path(env_id: str, agent: str, seed: int, tag: str | None = None) -> Path:
@@ -148,9 +161,7 @@ def run(env_id: str, agent_name: str, seed: int, env_overrides: dict | None = No
 def run_files(env_id: str, name: str) -> list[tuple[int, Path]]:
     """``(seed, CSV)`` of every run named ``<name>_seed<k>.csv`` (``name``: an agent, or an agent and its tag), by
     seed."""
-    folder = OUT / env_id.replace("/", "-")
-    found = [(re.fullmatch(rf"{re.escape(name)}_seed(\d+)", p.stem), p) for p in folder.glob(f"{name}_seed*.csv")]
-    return sorted((int(m.group(1)), p) for m, p in found if m)
+    return sorted((seed, p) for run, seed, p in named_runs(env_id) if run == name)
 
 
 def load_runs(env_id: str, agent: str) -> list[list[dict]]:
@@ -189,9 +200,7 @@ def episodes_to_reach(episodes: np.ndarray, mean_curve: np.ndarray, target: floa
 
 def tagged_groups(env_id: str) -> list[str]:
     """The names ``<agent>_<tag>`` of the env's runs made with a ``--tag`` (or renamed so), in name order."""
-    folder = OUT / env_id.replace("/", "-")
-    stems = [re.fullmatch(r"(.+)_seed\d+", p.stem) for p in folder.glob("*_seed*.csv")] if folder.exists() else []
-    names = {m.group(1) for m in stems if m}
+    names = {name for name, _, _ in named_runs(env_id)}
     return sorted(n for n in names if n not in AGENTS and any(n.startswith(f"{a}_") for a in AGENTS))
 
 
