@@ -93,17 +93,20 @@ VARIANTS = {
 VARIANTS["door_pilqr_long"] = VARIANTS["door_pilqr"]
 #: and with the network's step size annealed to 0 over each fit (with a constant one, refits of one S-step in other
 #: minibatch orders opened the door from 2-4 of the 4 training positions)
-VARIANTS["door_pilqr_decay"] = {**VARIANTS["door_pilqr"], "policy_kwargs": {"learning_rate_decay": True}}
+def with_policy(variant: str, **policy_kwargs) -> dict:
+    """``variant`` with ``policy_kwargs`` merged into its own network settings."""
+    return {**VARIANTS[variant], "policy_kwargs": {**VARIANTS[variant].get("policy_kwargs", {}), **policy_kwargs}}
+
+
+VARIANTS["door_pilqr_decay"] = with_policy("door_pilqr", learning_rate_decay=True)
 #: blind Insertion2D's small-network GPS and MDGPS, and Reacher's LQR-FLM-MDGPS and PILQR-MDGPS, annealed likewise
 for _name in ("gps_net40", "lqr_flm_net40", "lqr_flm", "pilqr_n5_d10_kl05"):
-    VARIANTS[f"{_name}_decay"] = {**VARIANTS[_name], "policy_kwargs": {**VARIANTS[_name].get("policy_kwargs", {}),
-                                                                       "learning_rate_decay": True}}
+    VARIANTS[f"{_name}_decay"] = with_policy(_name, learning_rate_decay=True)
 #: Reacher, annealed, with 4x the samples per fit (Adam minibatches of 256): PILQR-MDGPS's own rollouts succeed more
 #: often than LQR-FLM-MDGPS's (5-seed means 0.45 against 0.33 at 120 episodes/cond, 0.70 against 0.63 at 240) while
 #: its network lags and its KL to the controllers is twice as large: the fit looked like PILQR-MDGPS's bottleneck
 for _name in ("lqr_flm_decay", "pilqr_n5_d10_kl05_decay"):
-    VARIANTS[f"{_name}_b256"] = {**VARIANTS[_name], "policy_kwargs": {**VARIANTS[_name]["policy_kwargs"],
-                                                                      "batch_size": 256}}
+    VARIANTS[f"{_name}_b256"] = with_policy(_name, batch_size=256)
 #: Reacher, annealed: PILQR-MDGPS with PI2's KL threshold halved again (0.25 nats: weights nearer uniform, so less of
 #: the 5 samples' noise in its controllers' means, which the network fits 1.6x worse than LQR-FLM-MDGPS's), and
 #: LQR-FLM-MDGPS with PILQR's total KL per step (0.3 T, the mean of PILQR's 0.4 -> 0.2 schedule, against 0.2 T),
