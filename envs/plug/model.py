@@ -107,11 +107,11 @@ def chamfer_wedges(half: float, chamfer: float) -> str:
     lies in the solid behind it, so only the corners where two bevels meet are left as a square countersink's."""
     r = chamfer / np.sqrt(2)  # the bevel's half length and the box's half thickness
     mid = half + chamfer / 2  # the bevel's midpoint from the hole axis
-    depth = WALL_X + chamfer / 2 + r / np.sqrt(2)  # x of the box centre: the bevel's midpoint moved r/√2 into the solid
+    # the box centre: the bevel's midpoint moved r/√2 into the solid, along x and away from the hole axis
+    depth, off = WALL_X + chamfer / 2 + r / np.sqrt(2), mid + r / np.sqrt(2)
     q = np.pi / 4  # the model's angles are in radians
     lines = []
     for side, y0 in (("left", PIN_SPACING / 2), ("right", -PIN_SPACING / 2)):
-        off = mid + r / np.sqrt(2)
         for edge, dy, dz, axis, angle in (("top", 0, 1, "0 1 0", -q), ("bottom", 0, -1, "0 1 0", q),
                                           ("ypos", 1, 0, "0 0 1", q), ("yneg", -1, 0, "0 0 1", -q)):
             size = f"{r:.9g} {half + chamfer:.9g} {r:.9g}" if dz else f"{r:.9g} {r:.9g} {half + chamfer:.9g}"
