@@ -133,7 +133,7 @@ def ee_point_cost(
     :param X: states ``(N, K, dX)``.
     :param U: actions ``(N, K, dU)``.
     :param point_index: index of the first point coordinate in the state.
-    :param targets: target points ``(k, 3)``.
+    :param targets: target points ``(k, 3)``, or ``(K, k, 3)``: one set per step (a moving target).
     :param time_weights: the multiplier w_t of each step, ``(K,)`` (e.g. 1, and 10 at t = T−1).
     :param action_weights: ``wu`` ``(dU,)``.
     :param l1: weight of the log (or square-root) term.
@@ -144,10 +144,11 @@ def ee_point_cost(
     :param derivatives: return :class:`CostTerms` if true, else only ``l`` ``(N, K)``.
     """
     targets = np.asarray(targets, dtype=np.float64)
-    k = targets.shape[0]
+    k = targets.shape[-2]
     N, K, dX = X.shape
     if not derivatives and N == 1 and K == 1:  # env.step's case: plain floats, a third of the numpy path's time
-        return np.array([[_one_step_ee_cost(X[0, 0], U[0, 0], point_index, targets, float(np.asarray(time_weights)[0]),
+        return np.array([[_one_step_ee_cost(X[0, 0], U[0, 0], point_index, targets.reshape(k, 3),
+                                            float(np.asarray(time_weights)[0]),
                                             action_weights, l1, l2, alpha, point_weights, penalty)]])
     dU = U.shape[2]
     sl = slice(point_index, point_index + 3 * k)

@@ -205,6 +205,21 @@ def test_ee_point_cost_layout():
     np.testing.assert_allclose(c.lu, wu * U)
 
 
+def test_ee_point_cost_with_a_target_per_step_is_each_steps_cost():
+    """Targets (K, k, 3) give step t the cost of its own targets, derivatives too (and the one-step path)."""
+    rng = np.random.default_rng(7)
+    X, U = rng.normal(size=(2, 3, 12)), rng.normal(size=(2, 3, 2))
+    targets, wt, wu = rng.normal(size=(3, 2, 3)), np.array([1.0, 1.0, 10.0]), np.array([0.1, 0.2])
+    moving = ee_point_cost(X, U, 4, targets, wt, wu, 0.1, 10.0, 1e-5)
+    for t in range(3):
+        fixed = ee_point_cost(X[:, t:t + 1], U[:, t:t + 1], 4, targets[t], wt[t:t + 1], wu, 0.1, 10.0, 1e-5)
+        for a, b in zip(moving, fixed, strict=True):
+            np.testing.assert_array_equal(a[:, t:t + 1], b)
+        one = ee_point_cost(X[:1, t:t + 1], U[:1, t:t + 1], 4, targets[t:t + 1], wt[t:t + 1], wu, 0.1, 10.0, 1e-5,
+                            derivatives=False)
+        np.testing.assert_allclose(one, moving.l[:1, t:t + 1], rtol=1e-13)
+
+
 # --------------------------------------------------------------------------------------------- contacts
 def _box_signed_distance(model, data, point):
     """Signed distance from a point to the nearest collidable static box (negative inside)."""
