@@ -185,16 +185,40 @@ def test_cost_is_smallest_at_full_insertion(env):
     np.testing.assert_array_equal(u._cost_terms(Xr, Ur, t, False), split.l)
 
 
-@pytest.mark.parametrize("penalty", ["log", "sqrt"])
-def test_one_step_cost_matches_the_vectorised_one(penalty):
-    """env.step's plain-float cost path gives the vectorised cost at every step (both phases), either penalty."""
-    u = gym.make(ENV_ID, penalty=penalty, face_weight=0.5).unwrapped
+@pytest.mark.parametrize("penalty,insertion_steps", [("log", 0), ("sqrt", 0), ("log", 20)])
+def test_one_step_cost_matches_the_vectorised_one(penalty, insertion_steps):
+    """env.step's plain-float cost path gives the vectorised cost at every step (every phase), either penalty."""
+    u = gym.make(ENV_ID, penalty=penalty, face_weight=0.5, insertion_steps=insertion_steps).unwrapped
     rng = np.random.default_rng(6)
     x0 = u.initial_state(1)
     X, U = x0 + rng.normal(scale=0.02, size=(u.horizon, 32)), rng.normal(size=(u.horizon, 7))
     full = u.cost_value(X, U)
     one = [u._cost_terms(X[None, t:t + 1], U[None, t:t + 1], np.array([t]), False)[0, 0] for t in range(u.horizon)]
     np.testing.assert_allclose(one, full, rtol=1e-13, atol=0)
+
+
+def test_insertion_ramp_moves_the_targets_in_equal_steps_from_the_waypoint_to_full_insertion(env):
+    u = env.unwrapped
+    A = u.approach_steps
+    ramped = gym.make(ENV_ID, insertion_steps=20).unwrapped
+    assert u.insertion_steps == 0
+    path = ramped._targets_t - ramped.approach_targets  # (T, 3 points, 3)
+    travel = u.targets - u.approach_targets
+    np.testing.assert_array_equal(path[:A], 0.0)  # the approach is unchanged
+    for j in range(20):  # then 1/20, 2/20, ..., 1 of the way, along the insertion axis only
+        np.testing.assert_allclose(path[A + j], (j + 1) / 20 * travel, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(ramped._targets_t[A + 19:], np.broadcast_to(u.targets, (u.horizon - A - 19, 3, 3)))
+    np.testing.assert_array_equal(travel[:, 1:], 0.0)
+    # without the ramp the targets jump to full insertion at the end of the approach
+    np.testing.assert_array_equal(u._targets_t[A:], np.broadcast_to(u.targets, (u.horizon - A, 3, 3)))
+    # the cost along the ramp is smallest where the target is: a plug 12 mm further in at t = A + 9 (half-way)
+    depths = np.array([-0.005, 0.0, 0.0070, 0.012])
+    ramped.initial_state(1)
+    X = np.array([ramped.state_at(ramped.plug_qpos(d)) for d in depths])
+    l = ramped.cost_value(np.repeat(X[:, None], u.horizon, 1), np.zeros((len(X), u.horizon, 7)))
+    assert np.argmin(l[:, A + 9]) == 2 and np.argmin(l[:, A - 1]) == 0 and np.argmin(l[:, A + 19]) == 3
+    with pytest.raises(ValueError, match="insertion_steps"):
+        gym.make(ENV_ID, insertion_steps=-1)
 
 
 # --------------------------------------------------------------------------------------------- contacts

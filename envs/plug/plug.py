@@ -66,7 +66,10 @@ points alone do not), l1 = 0.1, l2 = 10, α = 1e-5, w_t = 1 for t < T−1 and ``
 t = T−1, wu = 1e-3 / PR2_GAINS. For the first ``approach_steps`` = 40 steps the targets are moved
 ``standoff`` = 5 mm in front of the wall (a pre-insertion waypoint: the plug square and aligned just in
 front of the outlet): without it iLQR brought the plug in at an angle and jammed one pin on a rim in one
-or two of the four training conditions. Exact derivatives (:func:`envs.costs.ee_point_cost`).
+or two of the four training conditions. From t = ``approach_steps`` the targets are the inserted ones; with
+``insertion_steps`` = n > 0 (kwarg, default 0) they move there from the waypoint in n equal steps instead (24 mm
+in n·dt, an insertion path; why it was tried, and what it did and did not do for PILQR: results/pilqr.md, Reading).
+Exact derivatives (:func:`envs.costs.ee_point_cost`, whose targets may move per step).
 
 **Success** (on x_{T−1}): both pin tips inside their holes (each within 2 + c mm of its hole's axis in y
 and z) and at least 15 mm deep (within 4 mm of full insertion), not beyond the 25 mm hole.
@@ -92,7 +95,6 @@ import math
 import mujoco
 import numpy as np
 
-from envs.core import CostTerms
 from envs.costs import ee_point_cost
 from envs.mujoco_base import MujocoTrajectoryEnv
 from envs.plug.model import (
@@ -146,6 +148,9 @@ class PlugEnv(MujocoTrajectoryEnv):
     :param chamfer: 45° bevel of the holes' mouths [m] (0: square edges, the default; at most 5 mm and less than
         half the divider between the holes): a mouth ``2·chamfer`` wider than the hole, narrowing to it ``chamfer``
         deep, as real outlets have.
+    :param insertion_steps: after the approach, the targets move from the approach waypoint to full insertion in
+        equal steps over this many steps (an insertion path, as a scripted robot plug-in follows) instead of jumping
+        there at once (0, the default).
     """
 
     def __init__(self, horizon: int = 100, clearance: float = 0.00025, train_offsets=None, test_offsets=None,
@@ -154,7 +159,7 @@ class PlugEnv(MujocoTrajectoryEnv):
                  approach_steps: int = 40, standoff: float = 0.005,
                  penalty: str = "log", success_depth: float = SUCCESS_DEPTH, condim: int = 1, friction: float = 0.3,
                  solref: float = 0.02, solimp=SOLIMP, observation: str = "state", render_mode: str | None = None,
-                 width: int = 480, height: int = 480, chamfer: float = 0.0) -> None:
+                 width: int = 480, height: int = 480, chamfer: float = 0.0, insertion_steps: int = 0) -> None:
         if observation not in OBSERVATIONS:
             raise ValueError(f"Unknown observation {observation!r}; use one of {OBSERVATIONS}.")
         if penalty not in ("log", "sqrt"):
@@ -191,7 +196,16 @@ class PlugEnv(MujocoTrajectoryEnv):
         self.point_index = 2 * self.model.nv
         steps = np.arange(self.horizon)
         self._wt = np.where(steps == self.horizon - 1, self.final_multiplier, 1.0)  #: w_t
-        self._targets_t = np.where((steps < self.approach_steps)[:, None, None], self.approach_targets, self.targets)
+        if int(insertion_steps) < 0:
+            raise ValueError(f"insertion_steps must be >= 0 (0: the targets jump to full insertion), got {insertion_steps}.")
+        self.insertion_steps = int(insertion_steps)
+        #: the share of the way from the approach targets to the inserted ones at each step: 0 during the approach,
+        #: then 1/n, 2/n, ..., 1 over ``insertion_steps`` = n steps (1 at once for n = 0)
+        share = np.clip((steps - self.approach_steps + 1) / max(self.insertion_steps, 1), 0.0, 1.0)
+        ramp = self.approach_targets + share[:, None, None] * (self.targets - self.approach_targets)
+        # exactly the end points where the share is 0 or 1 (the sum above may differ from them in the last bit)
+        self._targets_t = np.where(share[:, None, None] == 1.0, self.targets,
+                                   np.where(share[:, None, None] == 0.0, self.approach_targets, ramp))
         # the same tables as Python floats for the one-step cost of env.step
         self._targets_list, self._wt_list = self._targets_t.reshape(self.horizon, 9).tolist(), self._wt.tolist()
         self._point_w_list, self._wu_list = self.point_weights.ravel().tolist(), self.action_weights.tolist()
@@ -230,28 +244,8 @@ class PlugEnv(MujocoTrajectoryEnv):
             psi = self.alpha + sq
             pen = 0.5 * self.l2 * sq + (0.5 * self.l1 * np.log(psi) if self.penalty == "log" else self.l1 * np.sqrt(psi))
             return self._wt[t] * pen.sum(-1) + 0.5 * ((U * U) @ self.action_weights)
-        wt = self._wt[t]
-        approach = t < self.approach_steps
-        if not approach.any():
-            return self._phase_cost(X, U, self.targets, wt, derivatives)
-        if approach.all():
-            return self._phase_cost(X, U, self.approach_targets, wt, derivatives)
-        a, b = (self._phase_cost(X[:, m], U[:, m], targets, wt[m], derivatives)
-                for m, targets in ((approach, self.approach_targets), (~approach, self.targets)))
-        if not derivatives:
-            out = np.empty(X.shape[:2])
-            out[:, approach], out[:, ~approach] = a, b
-            return out
-        parts = []
-        for x, y in zip(a, b, strict=True):
-            z = np.empty((X.shape[0], X.shape[1], *x.shape[2:]))
-            z[:, approach], z[:, ~approach] = x, y
-            parts.append(z)
-        return CostTerms(*parts)
-
-    def _phase_cost(self, X, U, targets, wt, derivatives):
-        return ee_point_cost(X, U, self.point_index, targets, wt, self.action_weights, self.l1, self.l2,
-                             self.alpha, self.point_weights, self.penalty, derivatives)
+        return ee_point_cost(X, U, self.point_index, self._targets_t[t], self._wt[t], self.action_weights, self.l1,
+                             self.l2, self.alpha, self.point_weights, self.penalty, derivatives)
 
     def inserted(self, X: np.ndarray) -> np.ndarray:
         """The success rule on states ``(..., dX)``: both tips inside their holes and ≥ ``success_depth`` deep."""
