@@ -15,8 +15,9 @@ condition *with* their exploration noise, drawn as the agent draws it in trainin
 agent's ``smooth_noise`` is on, as LQR-FLM's default), through the training sampler, from a generator seeded
 with the run's seed:
 the share that succeeds is the *final rollout success*, written beside the CSV as ``<agent>_seed<k>_final.json``
-(with the run's env kwargs and iterations). Runs with ``--env-kwargs`` or ``--iterations`` need a ``--tag`` and are
-named ``<agent>_<tag>_seed<k>``; the report lists them apart from the comparison.
+(with the run's env kwargs, iterations and params). Runs with ``--env-kwargs``, ``--iterations`` or ``-params`` (agent
+arguments over the entry's, as ``train.py`` takes them) need a ``--tag`` and are named ``<agent>_<tag>_seed<k>``; the
+report lists them apart from the comparison.
 It is the success rate at convergence that the Plug target asks for, measured on fresh rollouts of the
 controllers that training ends with (the last iteration's samples come from the controllers before it).
 
@@ -40,7 +41,15 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from common import add_env_kwargs_arg, env_folder_name, iteration_steps, make_agent, mean_std, write_report
+from common import (
+    StoreDict,
+    add_env_kwargs_arg,
+    env_folder_name,
+    iteration_steps,
+    make_agent,
+    mean_std,
+    write_report,
+)
 
 import envs  # noqa: F401  (registers gps/*)
 from gps_agents.evaluation import evaluate_conditions
@@ -111,18 +120,19 @@ def final_rollouts(agent, seed: int, noise_scale: float = 1.0) -> dict:
 
 
 def run(env_id: str, agent_name: str, seed: int, env_overrides: dict | None = None, tag: str | None = None,
-        iterations: int | None = None) -> Path:
+        iterations: int | None = None, params: dict | None = None) -> Path:
     """Train one agent on its YAML budget (or ``iterations``), evaluating the noise-free controllers after every
-    iteration (``env_overrides``: env kwargs over the entry's; a run with either is written under ``tag``)."""
+    iteration (``env_overrides``: env kwargs over the entry's; ``params``: agent arguments over the entry's; a run
+    with any of the three is written under ``tag``)."""
     path = run_path(env_id, agent_name, seed, tag)
     if path.exists():
         print(f"skip {path.relative_to(ROOT)} (done)")
         return path
-    agent, budget, env_kwargs, source = make_agent(env_id, agent_name, seed, env_overrides=env_overrides)
+    agent, budget, env_kwargs, source = make_agent(env_id, agent_name, seed, params, env_overrides)
     iterations = budget if iterations is None else iterations
     M, N = agent.task.num_conditions, agent.num_samples
     print(f"{env_id} {agent_name} seed {seed}: {iterations} iterations of {N} samples ({source}; env kwargs "
-          f"{env_kwargs})", flush=True)
+          f"{env_kwargs}; params {params or {}})", flush=True)
     rows = []
     started = time.time()
     for it in range(1, iterations + 1):
@@ -145,7 +155,8 @@ def run(env_id: str, agent_name: str, seed: int, env_overrides: dict | None = No
     rollouts = final_rollouts(agent, seed)
     print(f"  final controllers, {FINAL_ROLLOUTS} noisy rollouts per condition: success "
           f"{rollouts['rollout_success']:.3f} {rollouts['per_condition_success']}", flush=True)
-    rollouts.update(env_kwargs=env_kwargs, iterations=iterations)  # what the run was, for a tag reused by mistake
+    # what the run was, for a tag reused by mistake
+    rollouts.update(env_kwargs=env_kwargs, iterations=iterations, params=params or {})
     final_path(env_id, agent_name, seed, tag).write_text(json.dumps(rollouts, indent=1) + "\n")
     tmp = path.with_suffix(".tmp")
     with open(tmp, "w", newline="") as fh:
@@ -316,10 +327,12 @@ def main(argv=None) -> int:
                              "the report's tables)")
     parser.add_argument("--iterations", type=int, default=None,
                         help="iterations instead of the entry's budget (needs --tag)")
+    parser.add_argument("-params", "--hyperparams", nargs="+", action=StoreDict, default=None, metavar="KEY:VALUE",
+                        help="agent arguments over the entry's, as train.py's (needs --tag)")
     args = parser.parse_args(argv)
-    if (args.env_kwargs or args.iterations) and not args.tag:
-        parser.error("--env-kwargs and --iterations change the run: give the runs a --tag too, so they do not pass "
-                     "for the entry's runs.")
+    if (args.env_kwargs or args.iterations or args.hyperparams) and not args.tag:
+        parser.error("--env-kwargs, --iterations and -params change the run: give the runs a --tag too, so they do "
+                     "not pass for the entry's runs.")
     if args.tag is not None and (not TAG.fullmatch(args.tag) or "seed" in args.tag.lower()):
         parser.error(f"--tag {args.tag!r}: use letters, digits, '.', '_' and '-' only, not starting with one of the "
                      "last three and without 'seed' (the file names end in _seed<k>).")
@@ -329,7 +342,7 @@ def main(argv=None) -> int:
         for env_id in args.env:
             for seed in args.seeds:
                 for agent in args.agents:
-                    run(env_id, agent, seed, args.env_kwargs, args.tag, args.iterations)
+                    run(env_id, agent, seed, args.env_kwargs, args.tag, args.iterations, args.hyperparams)
     report(envs_on_disk())  # every env with runs, so a run of one env never drops the others from the report
     return 0
 

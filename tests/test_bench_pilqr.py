@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import sys
 from pathlib import Path
@@ -101,6 +102,7 @@ def test_a_changed_run_needs_a_good_tag(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(bench_pilqr, "ROOT", tmp_path)
     for argv, message in ((["--env-kwargs", "chamfer:0.001"], "give the runs a --tag"),
                           (["--iterations", "3"], "give the runs a --tag"),
+                          (["-params", "max_step_mult:1.0"], "give the runs a --tag"),
                           (["--iterations", "3", "--tag", "seedfix"], "without 'seed'"),
                           (["--iterations", "3", "--tag", "a/b"], "letters, digits")):
         with pytest.raises(SystemExit):
@@ -117,3 +119,14 @@ def test_runs_are_found_by_their_exact_name(tmp_path, monkeypatch):
         (folder / f"{name}.csv").write_text("iteration\n1\n")
     assert [k for k, _ in bench_pilqr.run_files(ENV, "pilqr")] == [0, 2, 10]  # by seed, not the tagged ones
     assert bench_pilqr.tagged_groups(ENV) == ["pilqr_it160"]
+
+
+def test_params_reach_the_agent_and_the_runs_record(tmp_path, monkeypatch):
+    monkeypatch.setattr(bench_pilqr, "OUT", tmp_path)
+    monkeypatch.setattr(bench_pilqr, "ROOT", tmp_path)
+    path = bench_pilqr.run(ENV, "lqr_flm", 0, tag="n4", iterations=1, params={"num_samples": 4})
+    row = next(csv.DictReader(open(path)))
+    conditions = gym.make(ENV).unwrapped.num_conditions
+    assert int(row["env_steps"]) == conditions * 4 * gym.make(ENV).unwrapped.horizon  # 4 samples, not the entry's
+    final = json.loads(bench_pilqr.final_path(ENV, "lqr_flm", 0, tag="n4").read_text())
+    assert final["params"] == {"num_samples": 4} and final["iterations"] == 1
