@@ -11,7 +11,8 @@ original PILQR tasks' covariance damping 10; ``pilqr_n5_d10_kl05``: and PI2's KL
 ``GPS`` with its entry of ``scripts/hyperparams/gps.yml`` (the latter with one hidden layer of 40), and
 ``lqr_flm_net40`` LQR-FLM-MDGPS with that one hidden layer of 40; a ``_decay`` suffix anneals the network's Adam
 step size to 0 over each fit (``policy_kwargs: {learning_rate_decay: true}``); the comments at ``VARIANTS`` say what
-the rest change (``_b256``, ``kl025``, ``kl03``, ``dual1``, the door settings). The budget is
+the rest change (``_b256``, ``kl025``, ``kl03``, ``dual1``, the door settings; ``_l2norm`` runs Reacher with the
+distance itself as its cost, through the variant's ``env_kwargs``). The budget is
 ``--episodes`` per training condition. Every ``--eval-every`` episodes per condition the *deterministic network*
 (``predict``, the mean action) is evaluated on the training conditions and on the env's held-out test
 conditions (Reacher: 300 random targets; blind Insertion2D: the 5 inside the training square), one episode
@@ -116,6 +117,12 @@ VARIANTS["lqr_flm_kl03_decay"] = {**VARIANTS["lqr_flm_decay"], "kl_step": 0.3}
 #: GPS on blind Insertion2D, annealed, with λ raised 10× faster (α = 1: the network's KL to the controllers stays at
 #: 10-200 nats with α = 0.1, against 0-5 for MDGPS)
 VARIANTS["gps_net40_decay_dual1"] = {**VARIANTS["gps_net40_decay"], "dual_rate": 1.0}
+#: Reacher with the cost of the original's MDGPS reacher (mjc_reacher_images) and Gymnasium's Reacher: the distance
+#: itself, l1·√(α + d²) with l1 = 1, l2 = 0, instead of ½ l2 d² + ½ l1 log(α + d²). A cone the local quadratic
+#: model gets wrong away from the trajectory it is expanded on (PILQR's case); "env_kwargs" are over the env entry's
+L2_NORM_COST = {"penalty": "sqrt", "l1": 1.0, "l2": 0.0}
+for _name in ("lqr_flm_kl03_decay", "pilqr_n5_d10_kl025_decay"):
+    VARIANTS[f"{_name}_l2norm"] = {**VARIANTS[_name], "env_kwargs": L2_NORM_COST}
 #: the held-out conditions scored, where not all: blind Insertion2D's target is the positions inside the training
 #: square (test:0-4, the centre and the edge midpoints; test:5-8 lie beyond it)
 HELD_OUT = {"gps/Insertion2D-v0": [0, 1, 2, 3, 4]}
@@ -142,6 +149,15 @@ def write_rows(path: Path, rows: list[dict]) -> None:
         writer.writerows(rows)
 
 
+def variant_agent(env_id: str, variant: str, seed: int):
+    """The agent of one run: the env entry with ``VARIANTS[variant]`` over it (its ``algo`` picks GPS or MDGPS, its
+    ``env_kwargs`` update the entry's env kwargs). :return: the agent, its env kwargs and where the entry came from."""
+    settings = dict(VARIANTS[variant])
+    algo, env_overrides = settings.pop("algo", "mdgps"), settings.pop("env_kwargs", None)
+    agent, _, env_kwargs, source = make_agent(env_id, algo, seed, settings, env_overrides)
+    return agent, env_kwargs, source
+
+
 def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) -> Path:
     """Train one variant for ``episodes`` per condition, evaluating the network every ``eval_every`` of them."""
     path = run_path(env_id, variant, seed)
@@ -149,9 +165,7 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
         print(f"skip {path.relative_to(ROOT)} (done)")
         return path
     th.set_num_threads(1)
-    settings = dict(VARIANTS[variant])
-    algo = settings.pop("algo", "mdgps")
-    agent, _, env_kwargs, source = make_agent(env_id, algo, seed, settings)
+    agent, env_kwargs, source = variant_agent(env_id, variant, seed)
 
     def make_env():
         return gym.make(env_id, **env_kwargs)
@@ -205,6 +219,13 @@ def episodes_to(rows: list[dict], threshold: float) -> float:
     return float(hit[0]) if hit else np.inf
 
 
+def own_env_kwargs(runs: dict[str, dict]) -> str:
+    """The report's sentence on the variants run with env kwargs of their own (another task: compare them with
+    each other, not with the rest)."""
+    own = [f"`{v}` {VARIANTS[v]['env_kwargs']}" for v in VARIANTS if runs[v] and "env_kwargs" in VARIANTS[v]]
+    return f" Run with env kwargs of their own over these (another cost or task): {', '.join(own)}." if own else ""
+
+
 def report(env_id: str, threshold: float) -> None:
     import matplotlib
 
@@ -231,7 +252,7 @@ def report(env_id: str, threshold: float) -> None:
               f"Env kwargs {hyperparams.get('env_kwargs') or {}}: {M} training conditions, {n_test} held-out ones{scored}. "
               f"*held-out success*: share of the {n_test} held-out conditions on which the deterministic network "
               f"succeeds (Reacher: fingertip within 0.02 m of the target at the last step). Episodes are per "
-              f"training condition (× {M} for the total). Mean ± std over seeds.", "",
+              f"training condition (× {M} for the total). Mean ± std over seeds." + own_env_kwargs(runs), "",
               f"| variant | seeds | episodes/cond run | episodes/cond to {threshold:.0%} held-out (per seed) | "
               f"mean ± std | to 50 % (per seed) | final held-out success | final train success |",
               "|---|---|---|---|---|---|---|---|"]
