@@ -144,8 +144,10 @@ def ee_point_cost(
     :param derivatives: return :class:`CostTerms` if true, else only ``l`` ``(N, K)``.
     """
     targets = np.asarray(targets, dtype=np.float64)
-    k = targets.shape[-2]
     N, K, dX = X.shape
+    if targets.ndim not in (2, 3) or targets.shape[-1] != 3 or (targets.ndim == 3 and targets.shape[0] not in (1, K)):
+        raise ValueError(f"targets must have shape (k, 3) or ({K}, k, 3) (one set per step of X), got {targets.shape}.")
+    k = targets.shape[-2]
     if not derivatives and N == 1 and K == 1:  # env.step's case: plain floats, a third of the numpy path's time
         return np.array([[_one_step_ee_cost(X[0, 0], U[0, 0], point_index, targets.reshape(k, 3),
                                             float(np.asarray(time_weights)[0]),

@@ -218,6 +218,9 @@ def test_ee_point_cost_with_a_target_per_step_is_each_steps_cost():
         one = ee_point_cost(X[:1, t:t + 1], U[:1, t:t + 1], 4, targets[t:t + 1], wt[t:t + 1], wu, 0.1, 10.0, 1e-5,
                             derivatives=False)
         np.testing.assert_allclose(one, moving.l[:1, t:t + 1], rtol=1e-13)
+    for wrong in (targets[:2], targets[..., :2], targets[None]):  # 2 steps for 3, points in 2-D, a 4-D array
+        with pytest.raises(ValueError, match="targets must have shape"):
+            ee_point_cost(X, U, 4, wrong, wt, wu, 0.1, 10.0, 1e-5)
 
 
 # --------------------------------------------------------------------------------------------- contacts

@@ -174,7 +174,7 @@ def test_cost_is_smallest_at_full_insertion(env):
     # a laterally misaligned plug (the tips on the face beside the holes) costs more than one just inserted
     beside = u.state_at(u.plug_qpos(0.0, (0.004, 0.0)))
     assert u.cost_value(beside[None, None].repeat(T, 1), np.zeros((1, T, nu)))[0, T - 1] > l[4, T - 1]
-    # the phases are spliced correctly for any time indices (what a planner's sub-horizon asks for)
+    # each step gets its own targets for any time indices (what a planner's sub-horizon asks for)
     t = np.array([A + 3, 1, A - 1, T - 1])
     Xr, Ur = rng.normal(scale=0.01, size=(2, 4, 32)) + full, rng.normal(size=(2, 4, nu))
     split = u._cost_terms(Xr, Ur, t, True)
@@ -195,6 +195,7 @@ def test_one_step_cost_matches_the_vectorised_one(penalty, insertion_steps):
     full = u.cost_value(X, U)
     one = [u._cost_terms(X[None, t:t + 1], U[None, t:t + 1], np.array([t]), False)[0, 0] for t in range(u.horizon)]
     np.testing.assert_allclose(one, full, rtol=1e-13, atol=0)
+    np.testing.assert_allclose(u.cost(X, U).l, full, rtol=1e-13, atol=0)  # and the path with derivatives
 
 
 def test_insertion_ramp_moves_the_targets_in_equal_steps_from_the_waypoint_to_full_insertion(env):
@@ -211,14 +212,17 @@ def test_insertion_ramp_moves_the_targets_in_equal_steps_from_the_waypoint_to_fu
     np.testing.assert_array_equal(travel[:, 1:], 0.0)
     # without the ramp the targets jump to full insertion at the end of the approach
     np.testing.assert_array_equal(u._targets_t[A:], np.broadcast_to(u.targets, (u.horizon - A, 3, 3)))
-    # the cost along the ramp is smallest where the target is: a plug 12 mm further in at t = A + 9 (half-way)
-    depths = np.array([-0.005, 0.0, 0.0070, 0.012])
+    # the cost along the ramp is smallest where the target is: the waypoint before, 7 mm deep half-way, full insertion
+    # at the end (without the ramp the 19 mm candidate would win from t = A on)
+    depths = np.array([-0.005, 0.0, 0.0070, 0.012, PIN_LENGTH])
     ramped.initial_state(1)
     X = np.array([ramped.state_at(ramped.plug_qpos(d)) for d in depths])
     l = ramped.cost_value(np.repeat(X[:, None], u.horizon, 1), np.zeros((len(X), u.horizon, 7)))
-    assert np.argmin(l[:, A + 9]) == 2 and np.argmin(l[:, A - 1]) == 0 and np.argmin(l[:, A + 19]) == 3
-    with pytest.raises(ValueError, match="insertion_steps"):
-        gym.make(ENV_ID, insertion_steps=-1)
+    assert np.argmin(l[:, A - 1]) == 0 and np.argmin(l[:, A + 9]) == 2 and np.argmin(l[:, A + 19]) == 4
+    assert np.argmin(l[:, A + 14]) == 3  # 15/20 of the way: 13 mm deep, nearest the 12 mm candidate
+    for bad in (-1, 2.5):
+        with pytest.raises(ValueError, match="insertion_steps"):
+            gym.make(ENV_ID, insertion_steps=bad)
 
 
 # --------------------------------------------------------------------------------------------- contacts

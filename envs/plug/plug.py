@@ -67,9 +67,10 @@ t = T−1, wu = 1e-3 / PR2_GAINS. For the first ``approach_steps`` = 40 steps th
 ``standoff`` = 5 mm in front of the wall (a pre-insertion waypoint: the plug square and aligned just in
 front of the outlet): without it iLQR brought the plug in at an angle and jammed one pin on a rim in one
 or two of the four training conditions. From t = ``approach_steps`` the targets are the inserted ones; with
-``insertion_steps`` = n > 0 (kwarg, default 0) they move there from the waypoint in n equal steps instead (24 mm
-in n·dt, an insertion path; why it was tried, and what it did and did not do for PILQR: results/pilqr.md, Reading).
-Exact derivatives (:func:`envs.costs.ee_point_cost`, whose targets may move per step).
+``insertion_steps`` = n > 0 (kwarg, default 0) they move there from the waypoint in n equal steps instead
+(``PIN_LENGTH + standoff``, 24 mm by default, in n·dt: an insertion path; why it was tried, and what it did and did
+not do for PILQR: results/pilqr.md, Reading). Exact derivatives (:func:`envs.costs.ee_point_cost`, whose targets may
+move per step).
 
 **Success** (on x_{T−1}): both pin tips inside their holes (each within 2 + c mm of its hole's axis in y
 and z) and at least 15 mm deep (within 4 mm of full insertion), not beyond the 25 mm hole.
@@ -196,8 +197,9 @@ class PlugEnv(MujocoTrajectoryEnv):
         self.point_index = 2 * self.model.nv
         steps = np.arange(self.horizon)
         self._wt = np.where(steps == self.horizon - 1, self.final_multiplier, 1.0)  #: w_t
-        if int(insertion_steps) < 0:
-            raise ValueError(f"insertion_steps must be >= 0 (0: the targets jump to full insertion), got {insertion_steps}.")
+        if int(insertion_steps) != insertion_steps or insertion_steps < 0:
+            raise ValueError(f"insertion_steps must be a whole number >= 0 (0: the targets jump to full insertion), got "
+                             f"{insertion_steps!r}.")
         self.insertion_steps = int(insertion_steps)
         #: the share of the way from the approach targets to the inserted ones at each step: 0 during the approach,
         #: then 1/n, 2/n, ..., 1 over ``insertion_steps`` = n steps (1 at once for n = 0)
