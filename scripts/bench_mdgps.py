@@ -117,9 +117,10 @@ VARIANTS["lqr_flm_kl03_decay"] = {**VARIANTS["lqr_flm_decay"], "kl_step": 0.3}
 #: GPS on blind Insertion2D, annealed, with λ raised 10× faster (α = 1: the network's KL to the controllers stays at
 #: 10-200 nats with α = 0.1, against 0-5 for MDGPS)
 VARIANTS["gps_net40_decay_dual1"] = {**VARIANTS["gps_net40_decay"], "dual_rate": 1.0}
-#: Reacher with the cost of the original's MDGPS reacher (mjc_reacher_images) and Gymnasium's Reacher: the distance
-#: itself, l1·√(α + d²) with l1 = 1, l2 = 0, instead of ½ l2 d² + ½ l1 log(α + d²). A cone the local quadratic
-#: model gets wrong away from the trajectory it is expanded on (PILQR's case); "env_kwargs" are over the env entry's
+#: Reacher only (ReacherEnv's cost kwargs): the cost of the original's MDGPS reacher (mjc_reacher_images) and of
+#: Gymnasium's Reacher, the distance itself, l1·√(α + d²) with l1 = 1, l2 = 0, instead of ½ l2 d² + ½ l1 log(α + d²).
+#: A cone, which the local quadratic model gets wrong away from the trajectory it is expanded on (PILQR's case).
+#: A variant's "env_kwargs" update the env entry's.
 L2_NORM_COST = {"penalty": "sqrt", "l1": 1.0, "l2": 0.0}
 for _name in ("lqr_flm_kl03_decay", "pilqr_n5_d10_kl025_decay"):
     VARIANTS[f"{_name}_l2norm"] = {**VARIANTS[_name], "env_kwargs": L2_NORM_COST}
@@ -220,8 +221,8 @@ def episodes_to(rows: list[dict], threshold: float) -> float:
 
 
 def own_env_kwargs(runs: dict[str, dict]) -> str:
-    """The report's sentence on the variants run with env kwargs of their own (another task: compare them with
-    each other, not with the rest)."""
+    """The report's sentence on the variants run with env kwargs of their own (another cost or task: their success
+    rates follow the same rule, but their costs are not comparable with the rest's)."""
     own = [f"`{v}` {VARIANTS[v]['env_kwargs']}" for v in VARIANTS if runs[v] and "env_kwargs" in VARIANTS[v]]
     return f" Run with env kwargs of their own over these (another cost or task): {', '.join(own)}." if own else ""
 

@@ -15,9 +15,9 @@ condition *with* their exploration noise, drawn as the agent draws it in trainin
 agent's ``smooth_noise`` is on, as LQR-FLM's default), through the training sampler, from a generator seeded
 with the run's seed:
 the share that succeeds is the *final rollout success*, written beside the CSV as ``<agent>_seed<k>_final.json``
-(with the run's env kwargs, iterations and params). Runs with ``--env-kwargs``, ``--iterations`` or ``-params`` (agent
-arguments over the entry's, as ``train.py`` takes them) need a ``--tag`` and are named ``<agent>_<tag>_seed<k>``; the
-report lists them apart from the comparison.
+(with the run's env kwargs, iterations and the ``-params`` overrides). Runs with ``--env-kwargs``, ``--iterations`` or
+``-params`` (agent constructor arguments over the entry's) need a ``--tag`` and are named ``<agent>_<tag>_seed<k>``;
+the report lists them apart from the comparison.
 It is the success rate at convergence that the Plug target asks for, measured on fresh rollouts of the
 controllers that training ends with (the last iteration's samples come from the controllers before it).
 
@@ -42,8 +42,10 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 from common import (
+    ScriptError,
     StoreDict,
     add_env_kwargs_arg,
+    check_hyperparams,
     env_folder_name,
     iteration_steps,
     make_agent,
@@ -328,7 +330,9 @@ def main(argv=None) -> int:
     parser.add_argument("--iterations", type=int, default=None,
                         help="iterations instead of the entry's budget (needs --tag)")
     parser.add_argument("-params", "--hyperparams", nargs="+", action=StoreDict, default=None, metavar="KEY:VALUE",
-                        help="agent arguments over the entry's, as train.py's (needs --tag)")
+                        help="agent constructor arguments over the entry's (needs --tag; policy_kwargs are merged "
+                             "into the entry's; the budget stays the entry's env steps, so num_samples changes the "
+                             "number of iterations)")
     args = parser.parse_args(argv)
     if (args.env_kwargs or args.iterations or args.hyperparams) and not args.tag:
         parser.error("--env-kwargs, --iterations and -params change the run: give the runs a --tag too, so they do "
@@ -338,6 +342,14 @@ def main(argv=None) -> int:
                      "last three and without 'seed' (the file names end in _seed<k>).")
     if args.iterations is not None and args.iterations < 1:
         parser.error(f"--iterations must be at least 1, got {args.iterations}.")
+    for key, flag in (("n_timesteps", "--iterations"), ("env_kwargs", "--env-kwargs")):
+        if key in (args.hyperparams or {}):
+            parser.error(f"-params {key}: use {flag} instead.")
+    for agent in args.agents if args.hyperparams else ():
+        try:  # a typo fails here, with the valid keys, not at the first run's constructor call
+            check_hyperparams(agent, args.hyperparams, "-params", script_keys={})
+        except ScriptError as error:
+            parser.error(str(error))
     if not args.report:
         for env_id in args.env:
             for seed in args.seeds:

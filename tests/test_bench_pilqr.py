@@ -103,6 +103,8 @@ def test_a_changed_run_needs_a_good_tag(tmp_path, monkeypatch, capsys):
     for argv, message in ((["--env-kwargs", "chamfer:0.001"], "give the runs a --tag"),
                           (["--iterations", "3"], "give the runs a --tag"),
                           (["-params", "max_step_mult:1.0"], "give the runs a --tag"),
+                          (["-params", "max_step_mul:1.0", "--tag", "m1"], "Did you mean 'max_step_mult'?"),
+                          (["-params", "n_timesteps:100", "--tag", "m1"], "use --iterations instead"),
                           (["--iterations", "3", "--tag", "seedfix"], "without 'seed'"),
                           (["--iterations", "3", "--tag", "a/b"], "letters, digits")):
         with pytest.raises(SystemExit):
@@ -125,7 +127,8 @@ def test_params_reach_the_agent_and_the_runs_record(tmp_path, monkeypatch):
     monkeypatch.setattr(bench_pilqr, "OUT", tmp_path)
     monkeypatch.setattr(bench_pilqr, "ROOT", tmp_path)
     path = bench_pilqr.run(ENV, "lqr_flm", 0, tag="n4", iterations=1, params={"num_samples": 4})
-    row = next(csv.DictReader(open(path)))
+    with open(path) as fh:
+        row = next(csv.DictReader(fh))
     conditions = gym.make(ENV).unwrapped.num_conditions
     assert int(row["env_steps"]) == conditions * 4 * gym.make(ENV).unwrapped.horizon  # 4 samples, not the entry's
     final = json.loads(bench_pilqr.final_path(ENV, "lqr_flm", 0, tag="n4").read_text())
