@@ -342,12 +342,10 @@ def main(argv=None) -> int:
                      "last three and without 'seed' (the file names end in _seed<k>).")
     if args.iterations is not None and args.iterations < 1:
         parser.error(f"--iterations must be at least 1, got {args.iterations}.")
-    for key, flag in (("n_timesteps", "--iterations"), ("env_kwargs", "--env-kwargs")):
-        if key in (args.hyperparams or {}):
-            parser.error(f"-params {key}: use {flag} instead.")
     for agent in args.agents if args.hyperparams else ():
         try:  # a typo fails here, with the valid keys, not at the first run's constructor call
-            check_hyperparams(agent, args.hyperparams, "-params", script_keys={})
+            check_hyperparams(agent, args.hyperparams, "-params", script_keys={},
+                              flag_keys={"n_timesteps": "--iterations", "env_kwargs": "--env-kwargs"})
         except ScriptError as error:
             parser.error(str(error))
     if not args.report:

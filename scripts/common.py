@@ -187,7 +187,7 @@ def constructor_arguments(cls: type) -> tuple[list[str], bool]:
 
 
 def check_hyperparams(algo: str, hyperparams: dict[str, Any], source: str, cls: type | None = None,
-                      script_keys: dict[str, str] | None = None) -> None:
+                      script_keys: dict[str, str] | None = None, flag_keys: dict[str, str | None] | None = None) -> None:
     """Refuse keys that are neither script keys nor constructor arguments of the agent.
 
     :param algo: the algorithm's name (``ALGOS`` key unless ``cls`` is given).
@@ -195,15 +195,18 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any], source: str, cls: 
     :param source: where they came from (for the message).
     :param cls: the class whose constructor to check against (default ``ALGOS[algo]``).
     :param script_keys: keys the calling script consumes itself (default :data:`SCRIPT_KEYS`).
+    :param flag_keys: more keys the calling script sets from its own flags, each with its flag (beside
+        :data:`FLAG_KEYS`); such a key is refused with a pointer to the flag.
     """
     cls = algos()[algo] if cls is None else cls
     script_keys = SCRIPT_KEYS if script_keys is None else script_keys
+    flags = {**FLAG_KEYS, **(flag_keys or {})}
     names, takes_any = constructor_arguments(cls)
     for key in hyperparams:
         if key in script_keys or key in names:
             continue
-        if key in FLAG_KEYS:
-            flag = FLAG_KEYS[key]
+        if key in flags:
+            flag = flags[key]
             raise ScriptError(f"Hyperparameter {key!r} (from {source}) is set by the script"
                               + (f"; use {flag} instead." if flag else "."))
         if takes_any:
