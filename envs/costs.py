@@ -149,8 +149,7 @@ def ee_point_cost(
         raise ValueError(f"targets must have shape (k, 3) or ({K}, k, 3) (one set per step of X), got {targets.shape}.")
     k = targets.shape[-2]
     if not derivatives and N == 1 and K == 1:  # env.step's case: plain floats, a third of the numpy path's time
-        return np.array([[_one_step_ee_cost(X[0, 0], U[0, 0], point_index, targets.reshape(k, 3),
-                                            float(np.asarray(time_weights)[0]),
+        return np.array([[_one_step_ee_cost(X[0, 0], U[0, 0], point_index, targets, float(np.asarray(time_weights)[0]),
                                             action_weights, l1, l2, alpha, point_weights, penalty)]])
     dU = U.shape[2]
     sl = slice(point_index, point_index + 3 * k)
@@ -175,7 +174,8 @@ def ee_point_cost(
 
 
 def _one_step_ee_cost(x, u, point_index, targets, time_weight, action_weights, l1, l2, alpha, point_weights, penalty):
-    """:func:`ee_point_cost`'s l for one state and action, in Python floats (the same sums, same order of terms)."""
+    """:func:`ee_point_cost`'s l for one state and action, in Python floats (the same sums, same order of terms);
+    ``targets`` ``(k, 3)`` or ``(1, k, 3)``."""
     n = targets.size
     d = (x[point_index:point_index + n] - targets.ravel()).tolist()
     if point_weights is None:
