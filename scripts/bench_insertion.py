@@ -25,7 +25,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from common import iteration_steps
+from common import env_folder_name, iteration_steps
 
 import envs  # noqa: F401  (registers gps/*)
 from gps_agents import ILQG, LQRFLM
@@ -57,7 +57,7 @@ def no_prior_samples(env_id: str) -> int:
 
 def run(env_id: str, variant: str, seed: int, iterations: int) -> Path:
     """Train one agent, evaluating the deterministic controllers after every iteration."""
-    path = OUT / env_id.replace("/", "-") / f"{variant}_seed{seed}.csv"
+    path = OUT / env_folder_name(env_id) / f"{variant}_seed{seed}.csv"
     if path.exists():
         print(f"skip {path.relative_to(ROOT)} (done)")
         return path
@@ -170,7 +170,7 @@ def fit_benchmark(dX: int = 26, dU: int = 7, T: int = 100, N: int = 5, calls: in
 
 # ----------------------------------------------------------------------------- report
 def load_runs(env_id: str, variant: str) -> list[list[dict]]:
-    folder = OUT / env_id.replace("/", "-")
+    folder = OUT / env_folder_name(env_id)
     runs = []
     for path in sorted(folder.glob(f"{variant}_seed*.csv")):
         with open(path) as fh:
@@ -338,7 +338,7 @@ def main(argv=None) -> int:
                 seeds = args.seeds[:1] if variant == "ilqg_known_model" else args.seeds  # deterministic
                 for seed in seeds:
                     run(env_id, variant, seed, 2 if variant == "ilqg_known_model" else args.iterations)
-    done = [e for e in targets if (OUT / e.replace("/", "-")).exists()]
+    done = [e for e in targets if (OUT / env_folder_name(e)).exists()]
     report(done, targets)
     return 0
 

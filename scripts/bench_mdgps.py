@@ -42,7 +42,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
-from common import iteration_steps, load_hyperparams, make_agent, mean_std, write_report
+from common import env_folder_name, iteration_steps, load_hyperparams, make_agent, mean_std, write_report
 
 import envs  # noqa: F401  (registers gps/*)
 from gps_agents.evaluation import evaluate_conditions
@@ -139,7 +139,7 @@ EVAL_EVERY = 20  #: default spacing of the evaluations [episodes per condition]
 
 
 def run_path(env_id: str, variant: str, seed: int) -> Path:
-    return OUT / env_id.replace("/", "-") / f"{variant}_seed{seed}.csv"
+    return OUT / env_folder_name(env_id) / f"{variant}_seed{seed}.csv"
 
 
 def write_rows(path: Path, rows: list[dict]) -> None:
@@ -206,7 +206,7 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
 # ----------------------------------------------------------------------------- report
 def load_runs(env_id: str, variant: str) -> dict[int, list[dict]]:
     runs = {}
-    for path in sorted((OUT / env_id.replace("/", "-")).glob(f"{variant}_seed*.csv")):
+    for path in sorted((OUT / env_folder_name(env_id)).glob(f"{variant}_seed*.csv")):
         with open(path) as fh:
             rows = [{k: float(v) if v not in ("", "None") else np.nan for k, v in row.items()}
                     for row in csv.DictReader(fh)]

@@ -24,7 +24,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 from bench_pilqr import OUT, final_rollouts
-from common import iteration_steps, make_agent
+from common import env_folder_name, iteration_steps, make_agent
 
 import envs  # noqa: F401  (registers gps/*)
 
@@ -64,7 +64,7 @@ def main(argv=None) -> int:
                 result["training_on"].append(r)
                 print(f"iteration {it}: mean trace Σ {r['cov_trace']:.2e}, success {r['rollout_success']:.2f} "
                       f"{r['per_condition_success']}", flush=True)
-    path = OUT / ENV_ID.replace("/", "-") / f"pilqr_seed{args.seed}_margin.json"
+    path = OUT / env_folder_name(ENV_ID) / f"pilqr_seed{args.seed}_margin.json"
     path.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {path}")
     return 0
