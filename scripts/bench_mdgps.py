@@ -12,7 +12,8 @@ original PILQR tasks' covariance damping 10; ``pilqr_n5_d10_kl05``: and PI2's KL
 ``lqr_flm_net40`` LQR-FLM-MDGPS with that one hidden layer of 40; a ``_decay`` suffix anneals the network's Adam
 step size to 0 over each fit (``policy_kwargs: {learning_rate_decay: true}``); the comments at ``VARIANTS`` say what
 the rest change (``_b256``, ``kl025``, ``kl03``, ``dual1``, the door settings; ``_l2norm`` runs Reacher with the
-distance itself as its cost, through the variant's ``env_kwargs``). The budget is
+distance itself as its cost, through the variant's ``env_kwargs``; an ``_e5`` suffix is a rerun of its variant evaluated
+after every iteration, ``RERUNS``). The budget is
 ``--episodes`` per training condition. Every ``--eval-every`` episodes per condition the *deterministic network*
 (``predict``, the mean action) is evaluated on the training conditions and on the env's held-out test
 conditions (Reacher: 300 random targets; blind Insertion2D: the 5 inside the training square), one episode
@@ -122,8 +123,16 @@ VARIANTS["gps_net40_decay_dual1"] = {**VARIANTS["gps_net40_decay"], "dual_rate":
 #: A cone, which the local quadratic model gets wrong away from the trajectory it is expanded on (PILQR's case).
 #: A variant's "env_kwargs" update the env entry's.
 L2_NORM_COST = {"penalty": "sqrt", "l1": 1.0, "l2": 0.0}
-for _name in ("lqr_flm_kl03_decay", "pilqr_n5_d10_kl025_decay"):
+VARIANTS["pi2_decay"] = with_policy("pi2", learning_rate_decay=True)
+for _name in ("lqr_flm_kl03_decay", "pilqr_n5_d10_kl025_decay", "pi2_decay"):
     VARIANTS[f"{_name}_l2norm"] = {**VARIANTS[_name], "env_kwargs": L2_NORM_COST}
+#: reruns of a variant with its settings unchanged, evaluated more often (``--eval-every 5``: after every iteration of
+#: 5 samples), to resolve episodes-to-threshold finer than the default spacing of 20; the report leaves them out of the
+#: equal-budget column (they stop earlier)
+RERUNS = {f"{_name}_e5": _name for _name in ("lqr_flm_kl03_decay_l2norm", "pilqr_n5_d10_kl025_decay_l2norm")}
+VARIANTS.update({rerun: VARIANTS[base] for rerun, base in RERUNS.items()})
+#: Door: the original door config's on-policy sampling with the annealed fit (each helped on its own)
+VARIANTS["door_pilqr_onpolicy_decay"] = with_policy("door_pilqr_onpolicy", learning_rate_decay=True)
 #: the held-out conditions scored, where not all: blind Insertion2D's target is the positions inside the training
 #: square (test:0-4, the centre and the edge midpoints; test:5-8 lie beyond it)
 HELD_OUT = {"gps/Insertion2D-v0": [0, 1, 2, 3, 4]}
@@ -257,7 +266,7 @@ def report(env_id: str, threshold: float) -> None:
               f"| variant | seeds | episodes/cond run | episodes/cond to {threshold:.0%} held-out (per seed) | "
               f"mean ± std | to 50 % (per seed) | final held-out success | final train success |",
               "|---|---|---|---|---|---|---|---|"]
-    budgets = [rows[-1]["episodes_per_condition"] for v in VARIANTS for rows in runs[v].values()]
+    budgets = [rows[-1]["episodes_per_condition"] for v in VARIANTS if v not in RERUNS for rows in runs[v].values()]
     common = min(budgets) if budgets else 0
     lines[-2] = lines[-2].replace("final train success |", "final train success | held-out success at the first "
                                   f"evaluation ≥ {common:.0f} episodes/cond |")
@@ -273,12 +282,13 @@ def report(env_id: str, threshold: float) -> None:
         fin = [np.mean([r["heldout_success"] for r in rows[-FINAL_WINDOW:]]) for rows in runs[v].values()]
         fin_train = [np.mean([r["train_success"] for r in rows[-FINAL_WINDOW:]]) for rows in runs[v].values()]
         run_len = max(r[-1]["episodes_per_condition"] for r in runs[v].values())
-        at_common = [next(r["heldout_success"] for r in rows if r["episodes_per_condition"] >= common)
+        at_common = [next((r["heldout_success"] for r in rows if r["episodes_per_condition"] >= common), None)
                      for rows in runs[v].values()]
+        at_common = "n/a (stops earlier)" if None in at_common else mean_std(at_common)
         half = ", ".join(f"s{s}: {e:.0f}" if np.isfinite(e) else f"s{s}: never"
                          for s, e in ((s, episodes_to(rows, 0.5)) for s, rows in runs[v].items()))
         lines.append(f"| {v} | {len(runs[v])} | {run_len:.0f} | {per_seed} | {summary} | {half} | {mean_std(fin)} | "
-                     f"{mean_std(fin_train)} | {mean_std(at_common)} |")
+                     f"{mean_std(fin_train)} | {at_common} |")
         n = min(len(r) for r in runs[v].values())
         rows0 = next(iter(runs[v].values()))
         episodes = np.array([r["episodes_per_condition"] for r in rows0[:n]])

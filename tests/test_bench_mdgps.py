@@ -30,3 +30,23 @@ def test_the_report_names_the_variants_run_with_their_own_env_kwargs():
     sentence = bench_mdgps.own_env_kwargs(runs)
     assert "`pilqr_n5_d10_kl025_decay_l2norm` {'penalty': 'sqrt', 'l1': 1.0, 'l2': 0.0}" in sentence
     assert "lqr_flm`" not in sentence and "lqr_flm_kl03" not in sentence
+
+
+def test_a_rerun_has_its_base_settings_and_stays_out_of_the_equal_budget_column(tmp_path, monkeypatch):
+    for rerun, base in bench_mdgps.RERUNS.items():
+        assert bench_mdgps.VARIANTS[rerun] == bench_mdgps.VARIANTS[base]
+    monkeypatch.setattr(bench_mdgps, "ROOT", tmp_path)
+    monkeypatch.setattr(bench_mdgps, "OUT", tmp_path / "results" / "mdgps")
+    base, rerun = "lqr_flm_kl03_decay_l2norm", "lqr_flm_kl03_decay_l2norm_e5"
+
+    def rows(every, last, first_hit):
+        return [{**dict.fromkeys(bench_mdgps.FIELDS, 0.0), "iteration": e // 5, "episodes_per_condition": e,
+                 "heldout_success": 0.95 if e >= first_hit else 0.5} for e in range(every, last + 1, every)]
+
+    bench_mdgps.write_rows(bench_mdgps.run_path("gps/Reacher-v0", base, 0), rows(20, 300, 60))
+    bench_mdgps.write_rows(bench_mdgps.run_path("gps/Reacher-v0", rerun, 0), rows(5, 120, 55))
+    bench_mdgps.report("gps/Reacher-v0", 0.9)
+    table = (tmp_path / "results" / "mdgps.md").read_text()
+    assert "held-out success at the first evaluation ≥ 300 episodes/cond" in table
+    assert f"| {base} | 1 | 300 | s0: 60 |" in table
+    assert f"| {rerun} | 1 | 120 | s0: 55 |" in table and "n/a (stops earlier)" in table
