@@ -12,8 +12,8 @@ original PILQR tasks' covariance damping 10; ``pilqr_n5_d10_kl05``: and PI2's KL
 ``lqr_flm_net40`` LQR-FLM-MDGPS with that one hidden layer of 40; a ``_decay`` suffix anneals the network's Adam
 step size to 0 over each fit (``policy_kwargs: {learning_rate_decay: true}``); the comments at ``VARIANTS`` say what
 the rest change (``_b256``, ``kl025``, ``kl03``, ``dual1``, the door settings; ``_l2norm`` runs Reacher with the
-distance itself as its cost, through the variant's ``env_kwargs``; an ``_e5`` suffix is a rerun of its variant evaluated
-after every iteration, ``RERUNS``). The budget is
+distance itself as its cost, through the variant's ``env_kwargs``; ``_e5`` and ``_4000`` are reruns of their variant
+evaluated after every iteration or run longer, ``RERUNS``). The budget is
 ``--episodes`` per training condition. Every ``--eval-every`` episodes per condition the *deterministic network*
 (``predict``, the mean action) is evaluated on the training conditions and on the env's held-out test
 conditions (Reacher: 300 random targets; blind Insertion2D: the 5 inside the training square), one episode
@@ -118,6 +118,11 @@ VARIANTS["lqr_flm_kl03_decay"] = {**VARIANTS["lqr_flm_decay"], "kl_step": 0.3}
 #: GPS on blind Insertion2D, annealed, with λ raised 10× faster (α = 1: the network's KL to the controllers stays at
 #: 10-200 nats with α = 0.1, against 0-5 for MDGPS)
 VARIANTS["gps_net40_decay_dual1"] = {**VARIANTS["gps_net40_decay"], "dual_rate": 1.0}
+#: and with the controllers' step halved (kl_step 0.1), or 4 rounds of S-step, dual step and C-step per iteration
+#: instead of 1: GPS bounds the C-step to the previous controllers, not to the network, so its targets may move by
+#: more than the blind network can follow between fits
+VARIANTS["gps_net40_decay_kl01"] = {**VARIANTS["gps_net40_decay"], "kl_step": 0.1}
+VARIANTS["gps_net40_decay_inner4"] = {**VARIANTS["gps_net40_decay"], "inner_iterations": 4}
 #: Reacher only (ReacherEnv's cost kwargs): the cost of the original's MDGPS reacher (mjc_reacher_images) and of
 #: Gymnasium's Reacher, the distance itself, l1·√(α + d²) with l1 = 1, l2 = 0, instead of ½ l2 d² + ½ l1 log(α + d²).
 #: A cone, which the local quadratic model gets wrong away from the trajectory it is expanded on (PILQR's case).
@@ -126,13 +131,14 @@ L2_NORM_COST = {"penalty": "sqrt", "l1": 1.0, "l2": 0.0}
 VARIANTS["pi2_decay"] = with_policy("pi2", learning_rate_decay=True)
 for _name in ("lqr_flm_kl03_decay", "pilqr_n5_d10_kl025_decay", "pi2_decay"):
     VARIANTS[f"{_name}_l2norm"] = {**VARIANTS[_name], "env_kwargs": L2_NORM_COST}
-#: reruns of a variant with its settings unchanged, evaluated more often (``--eval-every 5``: after every iteration of
-#: 5 samples), to resolve episodes-to-threshold finer than the default spacing of 20; the report leaves them out of the
-#: equal-budget column (they stop earlier)
-RERUNS = {f"{_name}_e5": _name for _name in ("lqr_flm_kl03_decay_l2norm", "pilqr_n5_d10_kl025_decay_l2norm")}
-VARIANTS.update({rerun: VARIANTS[base] for rerun, base in RERUNS.items()})
 #: Door: the original door config's on-policy sampling with the annealed fit (each helped on its own)
 VARIANTS["door_pilqr_onpolicy_decay"] = with_policy("door_pilqr_onpolicy", learning_rate_decay=True)
+#: reruns of a variant with its settings unchanged: evaluated more often (``_e5``, ``--eval-every 5``: after every
+#: iteration of 5 samples), to resolve episodes-to-threshold finer than the default spacing of 20, or run longer
+#: (``_4000``: does it keep what it reached?); the report leaves them out of the equal-budget column
+RERUNS = {f"{_name}_e5": _name for _name in ("lqr_flm_kl03_decay_l2norm", "pilqr_n5_d10_kl025_decay_l2norm")}
+RERUNS["door_pilqr_onpolicy_decay_4000"] = "door_pilqr_onpolicy_decay"
+VARIANTS.update({rerun: VARIANTS[base] for rerun, base in RERUNS.items()})
 #: the held-out conditions scored, where not all: blind Insertion2D's target is the positions inside the training
 #: square (test:0-4, the centre and the edge midpoints; test:5-8 lie beyond it)
 HELD_OUT = {"gps/Insertion2D-v0": [0, 1, 2, 3, 4]}
