@@ -26,8 +26,8 @@ over seeds:
   evaluation whose held-out success is at or above it (runs that never get there are listed as such);
 * the same to 50 % held-out success (a comparison where the threshold is not reached);
 * final held-out success: each seed's mean over its last 3 evaluations;
-* held-out success at the shortest budget among the variants run (the comparison at equal episodes): each seed's
-  first evaluation at or after it.
+* held-out success at the shortest budget among the variants run, reruns (``RERUNS``) left out where others were run
+  (the comparison at equal episodes): each seed's first evaluation at or after it.
 
 A hand-written section from a line starting with ``## Reading`` to the end of the file survives ``--report``.
 """
@@ -35,6 +35,7 @@ A hand-written section from a line starting with ``## Reading`` to the end of th
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import sys
 import time
@@ -92,7 +93,7 @@ VARIANTS = {
     "lqr_flm_net40": {"local": "lqr_flm", "policy_kwargs": {"net_arch": [40]}},
 }
 #: door_pilqr again, run for 3000 episodes per condition (2026-12-20) beside the 1000-episode runs kept under its name
-VARIANTS["door_pilqr_long"] = VARIANTS["door_pilqr"]
+VARIANTS["door_pilqr_long"] = VARIANTS["door_pilqr"]  # a rerun (RERUNS below); placed here for the report's row order
 #: and with the network's step size annealed to 0 over each fit (with a constant one, refits of one S-step in other
 #: minibatch orders opened the door from 2-4 of the 4 training positions)
 def with_policy(variant: str, **policy_kwargs) -> dict:
@@ -101,8 +102,8 @@ def with_policy(variant: str, **policy_kwargs) -> dict:
 
 
 VARIANTS["door_pilqr_decay"] = with_policy("door_pilqr", learning_rate_decay=True)
-#: blind Insertion2D's small-network GPS and MDGPS, and Reacher's LQR-FLM-MDGPS and PILQR-MDGPS, annealed likewise
-for _name in ("gps_net40", "lqr_flm_net40", "lqr_flm", "pilqr_n5_d10_kl05"):
+#: blind Insertion2D's small-network GPS and MDGPS, and Reacher's LQR-FLM-, PILQR- and PI2-MDGPS, annealed likewise
+for _name in ("gps_net40", "lqr_flm_net40", "lqr_flm", "pilqr_n5_d10_kl05", "pi2"):
     VARIANTS[f"{_name}_decay"] = with_policy(_name, learning_rate_decay=True)
 #: Reacher, annealed, with 4x the samples per fit (Adam minibatches of 256): PILQR-MDGPS's own rollouts succeed more
 #: often than LQR-FLM-MDGPS's (5-seed means 0.45 against 0.33 at 120 episodes/cond, 0.70 against 0.63 at 240) while
@@ -128,17 +129,19 @@ VARIANTS["gps_net40_decay_inner4"] = {**VARIANTS["gps_net40_decay"], "inner_iter
 #: A cone, which the local quadratic model gets wrong away from the trajectory it is expanded on (PILQR's case).
 #: A variant's "env_kwargs" update the env entry's.
 L2_NORM_COST = {"penalty": "sqrt", "l1": 1.0, "l2": 0.0}
-VARIANTS["pi2_decay"] = with_policy("pi2", learning_rate_decay=True)
 for _name in ("lqr_flm_kl03_decay", "pilqr_n5_d10_kl025_decay", "pi2_decay"):
     VARIANTS[f"{_name}_l2norm"] = {**VARIANTS[_name], "env_kwargs": L2_NORM_COST}
 #: Door: the original door config's on-policy sampling with the annealed fit (each helped on its own)
 VARIANTS["door_pilqr_onpolicy_decay"] = with_policy("door_pilqr_onpolicy", learning_rate_decay=True)
-#: reruns of a variant with its settings unchanged: evaluated more often (``_e5``, ``--eval-every 5``: after every
-#: iteration of 5 samples), to resolve episodes-to-threshold finer than the default spacing of 20, or run longer
-#: (``_4000``: does it keep what it reached?); the report leaves them out of the equal-budget column
-RERUNS = {f"{_name}_e5": _name for _name in ("lqr_flm_kl03_decay_l2norm", "pilqr_n5_d10_kl025_decay_l2norm")}
-RERUNS["door_pilqr_onpolicy_decay_4000"] = "door_pilqr_onpolicy_decay"
-VARIANTS.update({rerun: VARIANTS[base] for rerun, base in RERUNS.items()})
+#: reruns of a variant with its settings unchanged, each with the run arguments that make it one: evaluated more often
+#: (``_e5``: after every iteration of 5 samples, to resolve episodes-to-threshold finer than the default spacing of
+#: 20) or run longer (``_long``, ``_4000``: does it keep what it reached?). ``main`` runs them with these arguments
+#: whatever --episodes/--eval-every say, and only when named; the report does not pick the equal budget from them.
+RERUNS = {f"{_name}_e5": (_name, {"episodes": 120, "eval_every": 5})
+          for _name in ("lqr_flm_kl03_decay_l2norm", "pilqr_n5_d10_kl025_decay_l2norm")}
+RERUNS["door_pilqr_long"] = ("door_pilqr", {"episodes": 3000, "eval_every": 40})
+RERUNS["door_pilqr_onpolicy_decay_4000"] = ("door_pilqr_onpolicy_decay", {"episodes": 4000, "eval_every": 40})
+VARIANTS.update({rerun: copy.deepcopy(VARIANTS[base]) for rerun, (base, _) in RERUNS.items()})
 #: the held-out conditions scored, where not all: blind Insertion2D's target is the positions inside the training
 #: square (test:0-4, the centre and the edge midpoints; test:5-8 lie beyond it)
 HELD_OUT = {"gps/Insertion2D-v0": [0, 1, 2, 3, 4]}
@@ -273,6 +276,7 @@ def report(env_id: str, threshold: float) -> None:
               f"mean ± std | to 50 % (per seed) | final held-out success | final train success |",
               "|---|---|---|---|---|---|---|---|"]
     budgets = [rows[-1]["episodes_per_condition"] for v in VARIANTS if v not in RERUNS for rows in runs[v].values()]
+    budgets = budgets or [rows[-1]["episodes_per_condition"] for v in RERUNS for rows in runs[v].values()]
     common = min(budgets) if budgets else 0
     lines[-2] = lines[-2].replace("final train success |", "final train success | held-out success at the first "
                                   f"evaluation ≥ {common:.0f} episodes/cond |")
@@ -318,7 +322,8 @@ def report(env_id: str, threshold: float) -> None:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="gps/Reacher-v0", help="env id")
-    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--variants", nargs="+", default=[v for v in VARIANTS if v not in RERUNS],
+                        choices=list(VARIANTS), help="variants to run (default: all but the reruns)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--episodes", type=int, default=600, help="budget: episodes per training condition")
     parser.add_argument("--eval-every", type=int, default=EVAL_EVERY,
@@ -330,7 +335,12 @@ def main(argv=None) -> int:
     if not args.report:
         for seed in args.seeds:
             for variant in args.variants:
-                run(args.env, variant, seed, args.episodes, args.eval_every)
+                episodes, every = args.episodes, args.eval_every
+                if variant in RERUNS:
+                    base, fixed = RERUNS[variant]
+                    episodes, every = fixed["episodes"], fixed["eval_every"]
+                    print(f"{variant} reruns {base}: {episodes} episodes per condition, evaluated every {every}")
+                run(args.env, variant, seed, episodes, every)
     report(args.env, THRESHOLDS.get(args.env, 0.9) if args.threshold is None else args.threshold)
     return 0
 

@@ -32,9 +32,25 @@ def test_the_report_names_the_variants_run_with_their_own_env_kwargs():
     assert "lqr_flm`" not in sentence and "lqr_flm_kl03" not in sentence
 
 
-def test_a_rerun_has_its_base_settings_and_stays_out_of_the_equal_budget_column(tmp_path, monkeypatch):
-    for rerun, base in bench_mdgps.RERUNS.items():
+def test_a_rerun_has_its_base_settings_its_own_run_arguments_and_runs_only_when_named():
+    parser_default = [v for v in bench_mdgps.VARIANTS if v not in bench_mdgps.RERUNS]
+    for rerun, (base, fixed) in bench_mdgps.RERUNS.items():
+        assert base in bench_mdgps.VARIANTS and base not in bench_mdgps.RERUNS and rerun.startswith(base + "_")
         assert bench_mdgps.VARIANTS[rerun] == bench_mdgps.VARIANTS[base]
+        assert bench_mdgps.VARIANTS[rerun] is not bench_mdgps.VARIANTS[base]  # a copy: editing one leaves the other
+        assert set(fixed) == {"episodes", "eval_every"} and rerun not in parser_default
+
+
+def test_main_runs_a_rerun_with_its_own_budget_and_spacing(monkeypatch):
+    calls = []
+    monkeypatch.setattr(bench_mdgps, "run", lambda *args: calls.append(args))
+    monkeypatch.setattr(bench_mdgps, "report", lambda *args: None)
+    bench_mdgps.main(["--variants", "lqr_flm_kl03_decay_l2norm_e5", "lqr_flm", "--seeds", "0", "--episodes", "300"])
+    assert calls == [("gps/Reacher-v0", "lqr_flm_kl03_decay_l2norm_e5", 0, 120, 5),
+                     ("gps/Reacher-v0", "lqr_flm", 0, 300, bench_mdgps.EVAL_EVERY)]
+
+
+def test_reruns_stay_out_of_the_equal_budget_unless_only_they_were_run(tmp_path, monkeypatch):
     monkeypatch.setattr(bench_mdgps, "ROOT", tmp_path)
     monkeypatch.setattr(bench_mdgps, "OUT", tmp_path / "results" / "mdgps")
     base, rerun = "lqr_flm_kl03_decay_l2norm", "lqr_flm_kl03_decay_l2norm_e5"
@@ -43,10 +59,16 @@ def test_a_rerun_has_its_base_settings_and_stays_out_of_the_equal_budget_column(
         return [{**dict.fromkeys(bench_mdgps.FIELDS, 0.0), "iteration": e // 5, "episodes_per_condition": e,
                  "heldout_success": 0.95 if e >= first_hit else 0.5} for e in range(every, last + 1, every)]
 
-    bench_mdgps.write_rows(bench_mdgps.run_path("gps/Reacher-v0", base, 0), rows(20, 300, 60))
+    def table():
+        bench_mdgps.report("gps/Reacher-v0", 0.9)
+        return (tmp_path / "results" / "mdgps.md").read_text()
+
     bench_mdgps.write_rows(bench_mdgps.run_path("gps/Reacher-v0", rerun, 0), rows(5, 120, 55))
-    bench_mdgps.report("gps/Reacher-v0", 0.9)
-    table = (tmp_path / "results" / "mdgps.md").read_text()
-    assert "held-out success at the first evaluation ≥ 300 episodes/cond" in table
-    assert f"| {base} | 1 | 300 | s0: 60 |" in table
-    assert f"| {rerun} | 1 | 120 | s0: 55 |" in table and "n/a (stops earlier)" in table
+    assert "first evaluation ≥ 120 episodes/cond" in table()  # only reruns: their budget, not 0
+    bench_mdgps.write_rows(bench_mdgps.run_path("gps/Reacher-v0", base, 0), rows(20, 300, 60))
+    text = table()
+    assert "held-out success at the first evaluation ≥ 300 episodes/cond" in text
+    row = next(line for line in text.splitlines() if line.startswith(f"| {rerun} |"))
+    assert row.startswith(f"| {rerun} | 1 | 120 | s0: 55 |") and row.endswith("| n/a (stops earlier) |")
+    assert next(line for line in text.splitlines() if line.startswith(f"| {base} |")).startswith(
+        f"| {base} | 1 | 300 | s0: 60 |")
