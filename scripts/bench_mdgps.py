@@ -92,8 +92,22 @@ VARIANTS = {
     # LQR-FLM-MDGPS with that small network too
     "lqr_flm_net40": {"local": "lqr_flm", "policy_kwargs": {"net_arch": [40]}},
 }
+#: reruns of a variant with its settings unchanged, each with the run arguments that make it one: evaluated more often
+#: (``_e5``: after every iteration of 5 samples, to resolve episodes-to-threshold finer than the default spacing of
+#: 20) or run longer (``_long``, ``_4000``: does it keep what it reached?). ``main`` runs them with these arguments
+#: whatever --episodes/--eval-every say, and only when named; the report does not pick the equal budget from them.
+RERUNS: dict[str, tuple[str, dict]] = {}
+
+
+def add_rerun(rerun: str, base: str, episodes: int, eval_every: int) -> None:
+    """Register ``rerun`` as ``base``'s settings (a copy) run for ``episodes`` per condition, evaluated every
+    ``eval_every``."""
+    VARIANTS[rerun] = copy.deepcopy(VARIANTS[base])
+    RERUNS[rerun] = (base, {"episodes": episodes, "eval_every": eval_every})
+
+
 #: door_pilqr again, run for 3000 episodes per condition (2026-12-20) beside the 1000-episode runs kept under its name
-VARIANTS["door_pilqr_long"] = VARIANTS["door_pilqr"]  # a rerun (RERUNS below); placed here for the report's row order
+add_rerun("door_pilqr_long", "door_pilqr", episodes=3000, eval_every=40)
 #: and with the network's step size annealed to 0 over each fit (with a constant one, refits of one S-step in other
 #: minibatch orders opened the door from 2-4 of the 4 training positions)
 def with_policy(variant: str, **policy_kwargs) -> dict:
@@ -133,15 +147,10 @@ for _name in ("lqr_flm_kl03_decay", "pilqr_n5_d10_kl025_decay", "pi2_decay"):
     VARIANTS[f"{_name}_l2norm"] = {**VARIANTS[_name], "env_kwargs": L2_NORM_COST}
 #: Door: the original door config's on-policy sampling with the annealed fit (each helped on its own)
 VARIANTS["door_pilqr_onpolicy_decay"] = with_policy("door_pilqr_onpolicy", learning_rate_decay=True)
-#: reruns of a variant with its settings unchanged, each with the run arguments that make it one: evaluated more often
-#: (``_e5``: after every iteration of 5 samples, to resolve episodes-to-threshold finer than the default spacing of
-#: 20) or run longer (``_long``, ``_4000``: does it keep what it reached?). ``main`` runs them with these arguments
-#: whatever --episodes/--eval-every say, and only when named; the report does not pick the equal budget from them.
-RERUNS = {f"{_name}_e5": (_name, {"episodes": 120, "eval_every": 5})
-          for _name in ("lqr_flm_kl03_decay_l2norm", "pilqr_n5_d10_kl025_decay_l2norm")}
-RERUNS["door_pilqr_long"] = ("door_pilqr", {"episodes": 3000, "eval_every": 40})
-RERUNS["door_pilqr_onpolicy_decay_4000"] = ("door_pilqr_onpolicy_decay", {"episodes": 4000, "eval_every": 40})
-VARIANTS.update({rerun: copy.deepcopy(VARIANTS[base]) for rerun, (base, _) in RERUNS.items()})
+#: reruns: Reacher's distance-cost pair evaluated after every iteration, Door's on-policy annealed variant run longer
+for _name in ("lqr_flm_kl03_decay_l2norm", "pilqr_n5_d10_kl025_decay_l2norm"):
+    add_rerun(f"{_name}_e5", _name, episodes=120, eval_every=5)
+add_rerun("door_pilqr_onpolicy_decay_4000", "door_pilqr_onpolicy_decay", episodes=4000, eval_every=40)
 #: the held-out conditions scored, where not all: blind Insertion2D's target is the positions inside the training
 #: square (test:0-4, the centre and the edge midpoints; test:5-8 lie beyond it)
 HELD_OUT = {"gps/Insertion2D-v0": [0, 1, 2, 3, 4]}
@@ -275,9 +284,8 @@ def report(env_id: str, threshold: float) -> None:
               f"| variant | seeds | episodes/cond run | episodes/cond to {threshold:.0%} held-out (per seed) | "
               f"mean ± std | to 50 % (per seed) | final held-out success | final train success |",
               "|---|---|---|---|---|---|---|---|"]
-    budgets = [rows[-1]["episodes_per_condition"] for v in VARIANTS if v not in RERUNS for rows in runs[v].values()]
-    budgets = budgets or [rows[-1]["episodes_per_condition"] for v in RERUNS for rows in runs[v].values()]
-    common = min(budgets) if budgets else 0
+    ends = [(v in RERUNS, rows[-1]["episodes_per_condition"]) for v in VARIANTS for rows in runs[v].values()]
+    common = min((end for rerun, end in ends if not rerun), default=min((end for _, end in ends), default=0))
     lines[-2] = lines[-2].replace("final train success |", "final train success | held-out success at the first "
                                   f"evaluation ≥ {common:.0f} episodes/cond |")
     lines[-1] += "---|"

@@ -204,9 +204,8 @@ class PlugEnv(MujocoTrajectoryEnv):
         #: the share of the way from the approach targets to the inserted ones at each step: 0 during the approach,
         #: then 1/n, 2/n, ..., 1 over ``insertion_steps`` = n steps (1 at once for n = 0)
         share = np.clip((steps - self.approach_steps + 1) / max(self.insertion_steps, 1), 0.0, 1.0)
-        self._targets_t = np.where((share == 0.0)[:, None, None], self.approach_targets, self.targets)
-        ramp = (share > 0.0) & (share < 1.0)  # the steps in between (none for n = 0), so the end points stay exact
-        self._targets_t[ramp] = self.approach_targets + share[ramp, None, None] * (self.targets - self.approach_targets)
+        self._targets_t = self.approach_targets + share[:, None, None] * (self.targets - self.approach_targets)
+        self._targets_t[share == 1.0] = self.targets  # exact at full insertion (a + 1·(b − a) may miss b by a bit)
         # the same tables as Python floats for the one-step cost of env.step
         self._targets_list, self._wt_list = self._targets_t.reshape(self.horizon, 9).tolist(), self._wt.tolist()
         self._point_w_list, self._wu_list = self.point_weights.ravel().tolist(), self.action_weights.tolist()
