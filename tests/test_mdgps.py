@@ -184,6 +184,30 @@ def test_bad_arguments_are_refused_clearly():
         MDGPS(env=env, min_step_mult=[0.1, 0.2])
 
 
+def test_on_policy_sampling_starts_at_its_iteration():
+    """Before ``on_policy_start`` the samples are the off-policy run's (the controllers act), from it on they are not."""
+    def sample_states(**kwargs):
+        agent = MDGPS(env=gym.make("gps/DoubleIntegrator-v0"), num_samples=2, conditions=[0, 1], seed=3,
+                      policy_kwargs=FAST_POLICY, **kwargs)
+        states = []
+        for _ in range(4):
+            agent.learn(2 * 2 * 100, reset_num_timesteps=False)
+            states.append(agent.last_samples.X.copy())
+        return states
+
+    off, late, early = sample_states(), sample_states(sample_on_policy=True, on_policy_start=2), \
+        sample_states(sample_on_policy=True)
+    for it in (0, 1):
+        np.testing.assert_array_equal(late[it], off[it])
+    assert not np.allclose(early[1], off[1])  # the default: from iteration 1
+    assert not np.allclose(late[2], off[2]) and not np.allclose(late[3], off[3])
+    env = gym.make("gps/DoubleIntegrator-v0")
+    with pytest.raises(ValueError, match="on_policy_start must be"):
+        MDGPS(env=env, sample_on_policy=True, on_policy_start=0)
+    with pytest.raises(ValueError, match="only applies with sample_on_policy"):
+        MDGPS(env=env, on_policy_start=5)
+
+
 def test_save_load_round_trip_gives_identical_predictions(tmp_path):
     agent = MDGPS(env=gym.make("gps/DoubleIntegrator-v0"), num_samples=2, seed=1, policy_kwargs=FAST_POLICY)
     agent.learn(2 * 4 * 2 * 100)

@@ -93,7 +93,12 @@ class MDGPS(MDGPSCSteps, LQRFLM):
     :param max_mult: upper bound of one such update.
     :param step_rule: ``"laplace"`` (default of ``lqr_flm``), ``"mc"``, ``"res_percent"`` (``pilqr``) or ``"const"``
         (``pi2``, which has no model to predict an improvement with).
-    :param sample_on_policy: from the second iteration on, sample from the network instead of the controllers.
+    :param sample_on_policy: from the second iteration on (``on_policy_start``), sample from the network instead of
+        the controllers.
+    :param on_policy_start: with ``sample_on_policy``, the first iteration (counted from 0) that samples from the
+        network; the ones before sample from the controllers. Default 1, the earliest: the network must have been
+        taught once. A later start lets the controllers explore first (they learn a task sooner than a network that
+        samples itself) and then trains the network on the states it visits itself.
     :param policy_prior: ``"gmm"`` (the prior of the policy linearisation) or ``None`` (plain regression).
     :param policy_prior_max_samples: trajectories in its window.
     :param policy_prior_strength: its pseudo-observations.
@@ -154,6 +159,7 @@ class MDGPS(MDGPSCSteps, LQRFLM):
         max_mult: float = 5.0,
         step_rule: str | None = None,
         sample_on_policy: bool = False,
+        on_policy_start: int = 1,
         policy_prior: str | None = "gmm",
         policy_prior_max_samples: int = 20,
         policy_prior_strength: float = 1.0,
@@ -204,12 +210,19 @@ class MDGPS(MDGPSCSteps, LQRFLM):
             raise ValueError(f"local={local!r} reweights samples: it needs at least 2 per condition.")
         if kl_threshold <= 0:
             raise ValueError(f"kl_threshold must be positive, got {kl_threshold}.")
+        if int(on_policy_start) != on_policy_start or on_policy_start < 1:
+            raise ValueError(f"on_policy_start must be an iteration ≥ 1 (the network is taught in iteration 0), got "
+                             f"{on_policy_start!r}.")
+        if on_policy_start != 1 and not sample_on_policy:
+            raise ValueError("on_policy_start only applies with sample_on_policy=True; set that too, or leave "
+                             "on_policy_start at 1.")
         if policy_prior not in ("gmm", None):
             raise ValueError(f"policy_prior must be 'gmm' or None, got {policy_prior!r}.")
         hyper = {
             "local": local, "kl_step": schedule_value(d["kl_step"]), "min_step_mult": schedule_value(d["min_step_mult"]),
             "max_step_mult": schedule_value(d["max_step_mult"]), "min_mult": float(min_mult),
             "max_mult": float(max_mult), "step_rule": d["step_rule"], "sample_on_policy": bool(sample_on_policy),
+            "on_policy_start": int(on_policy_start),
             "policy_prior": policy_prior, "policy_prior_max_samples": int(policy_prior_max_samples),
             "policy_prior_strength": float(policy_prior_strength), "policy_sample_mode": policy_sample_mode,
             "linearization_regularization": float(linearization_regularization),
@@ -265,7 +278,7 @@ class MDGPS(MDGPSCSteps, LQRFLM):
     @property
     def _on_policy_now(self) -> bool:
         """Whether this iteration samples from the network (never before it has been taught once)."""
-        return self.hyper["sample_on_policy"] and self.iteration > 0
+        return self.hyper["sample_on_policy"] and self.iteration >= self.hyper["on_policy_start"]
 
     def _exploration(self) -> tuple[ControllerFn, np.ndarray]:
         act, noise = super()._exploration()
