@@ -11,14 +11,15 @@ original PILQR tasks' covariance damping 10; ``pilqr_n5_d10_kl05``: and PI2's KL
 ``GPS`` with its entry of ``scripts/hyperparams/gps.yml`` (the latter with one hidden layer of 40), and
 ``lqr_flm_net40`` LQR-FLM-MDGPS with that one hidden layer of 40; a ``_decay`` suffix anneals the network's Adam
 step size to 0 over each fit (``policy_kwargs: {learning_rate_decay: true}``); the comments at ``VARIANTS`` say what
-the rest change (``_b256``, ``kl025``, ``kl03``, ``dual1``, the door settings; ``_l2norm`` runs Reacher with the
-distance itself as its cost, through the variant's ``env_kwargs``; ``_e5`` and ``_4000`` are reruns of their variant
-evaluated after every iteration or run longer, ``RERUNS``). The budget is
-``--episodes`` per training condition. Every ``--eval-every`` episodes per condition the *deterministic network*
-(``predict``, the mean action) is evaluated on the training conditions and on the env's held-out test
-conditions (Reacher: 300 random targets; blind Insertion2D: the 5 inside the training square), one episode
-each, not counted as training. One CSV per (env, variant, seed) under ``results/mdgps/<env>/``, rewritten after
-every evaluation; a finished run is skipped and an unfinished one is rerun from the start.
+the rest change (``_b256``, ``kl025``, ``kl03``, ``dual1``, the door settings; ``onpolicy1000`` samples from the
+network after the first 1000 episodes per condition; ``_l2norm`` runs Reacher with the distance itself as its cost,
+through the variant's ``env_kwargs``; ``_e5`` and ``_4000`` are reruns of their variant evaluated after every
+iteration or run longer, ``RERUNS``). The budget is ``--episodes`` per training condition. Every ``--eval-every``
+episodes per condition the *deterministic network* (``predict``, the mean action) is evaluated on the training
+conditions and on the env's held-out test conditions (Reacher: 300 random targets; blind Insertion2D: the 5 inside
+the training square), one episode each, not counted as training. One CSV per (env, variant, seed) under
+``results/mdgps/<env>/``, rewritten after every evaluation; a finished run is skipped and an unfinished one is rerun
+from the start.
 
 Report (``results/mdgps.md`` and ``.png`` for Reacher, ``results/mdgps_<env>.md`` and ``.png`` otherwise), mean ± std
 over seeds:
