@@ -58,9 +58,9 @@ gps/Insertion2D-v0:
 # PILQR-MDGPS with the original door config's settings (scripts/bench_mdgps.py --env gps/Door-v0 --variants
 # door_pilqr door_pilqr_onpolicy ...): single evaluations open the door from 4/4 training and >= 8/9 held-out
 # positions on 6 of 12 runs, none holds it to the end of 1000 episodes per condition (results/mdgps_Door-v0.md).
-# Sampling from the network with the annealed fit (variant door_pilqr_onpolicy_decay, 5 seeds, 3000 episodes per
-# condition) ends opening it from 4/4 training and >= 80 % of the held-out positions on 6 of 7 seeds (held-out
-# 0.868 +- 0.027; the seventh starts late and ends at 3/4 training); the same settings here:
+# Sampling from the network with the annealed fit (variant door_pilqr_onpolicy_decay, 9 seeds, 3000 episodes per
+# condition) ends opening it from 4/4 training and >= 80 % of the held-out positions on 7 of 9 seeds (held-out
+# 0.868 +- 0.025; the other two miss one training position); the same settings here:
 #   python scripts/train.py --algo mdgps --env gps/Door-v0 -n 1200000 -params local:pilqr step_rule:res_percent \
 #     covariance_damping:10.0 kl_threshold:0.5 init_var:10.0 sample_on_policy:true \
 #     "policy_kwargs:{net_arch: [64, 64], iterations: 2000, batch_size: 64, learning_rate_decay: true}"
