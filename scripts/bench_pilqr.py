@@ -211,6 +211,24 @@ def episodes_to_reach(episodes: np.ndarray, mean_curve: np.ndarray, target: floa
     return float(episodes[hit[0]]) if hit.size else np.inf
 
 
+def cost_targets(env_id: str, names: dict[str, str]) -> tuple[dict, dict, float, float]:
+    """The issue's two cost targets for the runs named ``names[agent]`` (``<agent>`` or ``<agent>_<tag>``).
+
+    :return: each agent's per-seed final costs, the episodes per condition at which its seed-mean cost curve first
+        reaches PI2's mean final cost (inf if never), PI2's episodes over PILQR's (0 if PILQR never gets there), and
+        that target cost.
+    """
+    runs = {a: load_runs(env_id, names[a]) for a in AGENTS}
+    target = float(final(curve(runs["pi2"], "cost")[1]).mean())
+    finals, reach = {}, {}
+    for agent in AGENTS:
+        episodes, cost = curve(runs[agent], "cost")
+        finals[agent] = final(cost)
+        reach[agent] = episodes_to_reach(episodes, cost.mean(0), target)
+    ratio = reach["pi2"] / reach["pilqr"] if np.isfinite(reach["pilqr"]) and reach["pilqr"] > 0 else 0.0
+    return finals, reach, ratio, target
+
+
 def tagged_groups(env_id: str) -> list[str]:
     """The names ``<agent>_<tag>`` of the env's runs made with a ``--tag`` (or renamed so), in name order."""
     names = {name for name, _, _ in named_runs(env_id)}
@@ -257,16 +275,11 @@ def report(env_ids: list[str]) -> None:
     fig, axes = plt.subplots(2, max(1, len(present)), figsize=(5 * max(1, len(present)), 7), squeeze=False)
     for col, env_id in enumerate(present):
         runs = {a: load_runs(env_id, a) for a in AGENTS}
-        pi2_final = final(curve(runs["pi2"], "cost")[1])
-        target = float(pi2_final.mean())
-        reach = {}
-        finals = {}
+        finals, reach, ratio, target = cost_targets(env_id, {a: a for a in AGENTS})
         for agent in AGENTS:
             episodes, cost = curve(runs[agent], "cost")
             _, success = curve(runs[agent], "success")
             _, rollout = curve(runs[agent], "sample_success")
-            finals[agent] = final(cost)
-            reach[agent] = episodes_to_reach(episodes, cost.mean(0), target)
             reach_text = "never" if not np.isfinite(reach[agent]) else f"{reach[agent]:.0f}"
             fresh = final_rollout_success(env_id, agent)
             lines.append(f"| {env_id} | {agent} | {len(runs[agent])} | {episodes[-1]:.0f} | {mean_std(finals[agent])} | "
@@ -283,8 +296,12 @@ def report(env_ids: list[str]) -> None:
                 if row == 0:
                     ax.set_title(env_id)
                     ax.axhline(target, color="gray", lw=0.8, ls="--")
-        ratio = reach["pi2"] / reach["pilqr"] if np.isfinite(reach["pilqr"]) and reach["pilqr"] > 0 else 0.0
         targets.append((env_id, finals, reach, ratio, target))
+        # the same targets on a changed task, where all three agents were run on it under one tag
+        for tag in sorted(n[len("pi2_"):] for n in tagged_groups(env_id) if n.startswith("pi2_")):
+            names = {a: f"{a}_{tag}" for a in AGENTS}
+            if all(load_runs(env_id, n) for n in names.values()):
+                targets.append((f"{env_id} (`{tag}` runs)", *cost_targets(env_id, names)))
     axes[0, 0].legend()
     fig.tight_layout()
     fig.savefig(ROOT / "results" / "pilqr.png", dpi=110)

@@ -133,3 +133,22 @@ def test_params_reach_the_agent_and_the_runs_record(tmp_path, monkeypatch):
     assert int(row["env_steps"]) == conditions * 4 * gym.make(ENV).unwrapped.horizon  # 4 samples, not the entry's
     final = json.loads(bench_pilqr.final_path(ENV, "lqr_flm", 0, tag="n4").read_text())
     assert final["params"] == {"num_samples": 4} and final["iterations"] == 1
+
+
+def test_cost_targets_of_tagged_runs(tmp_path, monkeypatch):
+    """The two cost targets read the runs named for a tag: PI2's mean final cost, the episodes each agent's mean cost
+    curve takes to reach it, and PI2's episodes over PILQR's."""
+    monkeypatch.setattr(bench_pilqr, "OUT", tmp_path)
+    monkeypatch.setattr(bench_pilqr, "FINAL_WINDOW", 5)
+    costs = {"pi2": [-i for i in range(1, 11)],  # final (last 5) -8, reached at the 8th row
+             "pilqr": [-1] + [-10] * 9,  # reaches -8 at the 2nd row
+             "lqr_flm": [-3] * 10}  # never
+    for agent, values in costs.items():
+        rows = "iteration,episodes_per_condition,cost,success\n" + "".join(
+            f"{i + 1},{10 * (i + 1)},{v},0\n" for i, v in enumerate(values))
+        path = bench_pilqr.run_path(ENV, agent, 0, tag="t1")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(rows)
+    finals, reach, ratio, target = bench_pilqr.cost_targets(ENV, {a: f"{a}_t1" for a in bench_pilqr.AGENTS})
+    assert target == -8.0 and reach == {"lqr_flm": np.inf, "pilqr": 20.0, "pi2": 80.0} and ratio == 4.0
+    assert finals["pilqr"].tolist() == [-10.0] and finals["lqr_flm"].tolist() == [-3.0]
