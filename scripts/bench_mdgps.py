@@ -149,8 +149,8 @@ for _name in ("lqr_flm_kl03_decay", "pilqr_n5_d10_kl025_decay", "pi2_decay"):
 #: Door: the original door config's on-policy sampling with the annealed fit (each helped on its own)
 VARIANTS["door_pilqr_onpolicy_decay"] = with_policy("door_pilqr_onpolicy", learning_rate_decay=True)
 #: Door: the annealed off-policy variant for its first 1000 episodes per condition (50 iterations of 20), on-policy after:
-#: off-policy, all 3 seeds first opened at 560-720 and then declined; on-policy, 6 of 7 held to 3000 but three started
-#: late (1240-2520) while the network sampled itself before it could open the door
+#: off-policy, all 3 seeds first met the target at 560-720 and then declined; on-policy, 6 of 7 held it to 3000 but four
+#: first met it late (1360-2640) while the network sampled itself before it could open the door
 VARIANTS["door_pilqr_decay_onpolicy1000"] = {**VARIANTS["door_pilqr_decay"], "sample_on_policy": True,
                                              "on_policy_start": 50}
 #: reruns: Reacher's distance-cost pair evaluated after every iteration, Door's on-policy annealed variant run longer
