@@ -195,12 +195,13 @@ def test_on_policy_sampling_starts_at_its_iteration():
             states.append(agent.last_samples.X.copy())
         return states
 
-    off, late, early = sample_states(), sample_states(sample_on_policy=True, on_policy_start=2), \
+    # start 3: iteration 2's samples also show that the updates before the start used the controllers' samples
+    off, late, early = sample_states(), sample_states(sample_on_policy=True, on_policy_start=3), \
         sample_states(sample_on_policy=True)
-    for it in (0, 1):
+    for it in (0, 1, 2):
         np.testing.assert_array_equal(late[it], off[it])
     assert not np.allclose(early[1], off[1])  # the default: from iteration 1
-    assert not np.allclose(late[2], off[2]) and not np.allclose(late[3], off[3])
+    assert not np.allclose(late[3], off[3])
     env = gym.make("gps/DoubleIntegrator-v0")
     with pytest.raises(ValueError, match="on_policy_start must be"):
         MDGPS(env=env, sample_on_policy=True, on_policy_start=0)

@@ -6,7 +6,7 @@ Chebotar et al. 2017) and ``AlgorithmPIGPS`` (``local="pi2"``, Chebotar et al. 2
 One iteration:
 
 1. N episodes per condition from the local controllers (off-policy, the default) or, from the second iteration
-   on, from the network (``sample_on_policy``);
+   on (``on_policy_start``: a later one), from the network (``sample_on_policy``);
 2. (``lqr_flm``, ``pilqr``) the cost's quadratic expansion and the dynamics fit with the GMM prior, as LQRFLM;
 3. the policy linearisation π̄ per condition (:mod:`gps_agents.policy_linearization`). In the first iteration,
    before the network has been taught anything, π̄ is the initial controllers themselves (the original first
@@ -93,8 +93,8 @@ class MDGPS(MDGPSCSteps, LQRFLM):
     :param max_mult: upper bound of one such update.
     :param step_rule: ``"laplace"`` (default of ``lqr_flm``), ``"mc"``, ``"res_percent"`` (``pilqr``) or ``"const"``
         (``pi2``, which has no model to predict an improvement with).
-    :param sample_on_policy: from the second iteration on (``on_policy_start``), sample from the network instead of
-        the controllers.
+    :param sample_on_policy: sample from the network instead of the controllers, from the second iteration on (or
+        from ``on_policy_start``).
     :param on_policy_start: with ``sample_on_policy``, the first iteration (counted from 0) that samples from the
         network; the ones before sample from the controllers. Default 1, the earliest: the network must have been
         taught once. A later start lets the controllers explore first (they learn a task sooner than a network that
