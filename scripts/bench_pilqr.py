@@ -17,7 +17,8 @@ with the run's seed:
 the share that succeeds is the *final rollout success*, written beside the CSV as ``<agent>_seed<k>_final.json``
 (with the run's env kwargs, iterations and the ``-params`` overrides). Runs with ``--env-kwargs``, ``--iterations`` or
 ``-params`` (agent constructor arguments over the entry's) need a ``--tag`` and are named ``<agent>_<tag>_seed<k>``;
-the report lists them apart from the comparison.
+the report lists them apart from the comparison, and adds a row of the two cost targets for each tag that all three
+agents were run under.
 It is the success rate at convergence that the Plug target asks for, measured on fresh rollouts of the
 controllers that training ends with (the last iteration's samples come from the controllers before it).
 
@@ -211,14 +212,13 @@ def episodes_to_reach(episodes: np.ndarray, mean_curve: np.ndarray, target: floa
     return float(episodes[hit[0]]) if hit.size else np.inf
 
 
-def cost_targets(env_id: str, names: dict[str, str]) -> tuple[dict, dict, float, float]:
-    """The issue's two cost targets for the runs named ``names[agent]`` (``<agent>`` or ``<agent>_<tag>``).
+def cost_targets(runs: dict[str, list[list[dict]]]) -> tuple[dict, dict, float, float]:
+    """The issue's two cost targets for each agent's runs (``load_runs`` of ``<agent>`` or ``<agent>_<tag>``).
 
     :return: each agent's per-seed final costs, the episodes per condition at which its seed-mean cost curve first
         reaches PI2's mean final cost (inf if never), PI2's episodes over PILQR's (0 if PILQR never gets there), and
         that target cost.
     """
-    runs = {a: load_runs(env_id, names[a]) for a in AGENTS}
     target = float(final(curve(runs["pi2"], "cost")[1]).mean())
     finals, reach = {}, {}
     for agent in AGENTS:
@@ -275,7 +275,7 @@ def report(env_ids: list[str]) -> None:
     fig, axes = plt.subplots(2, max(1, len(present)), figsize=(5 * max(1, len(present)), 7), squeeze=False)
     for col, env_id in enumerate(present):
         runs = {a: load_runs(env_id, a) for a in AGENTS}
-        finals, reach, ratio, target = cost_targets(env_id, {a: a for a in AGENTS})
+        finals, reach, ratio, target = cost_targets(runs)
         for agent in AGENTS:
             episodes, cost = curve(runs[agent], "cost")
             _, success = curve(runs[agent], "success")
@@ -299,9 +299,9 @@ def report(env_ids: list[str]) -> None:
         targets.append((env_id, finals, reach, ratio, target))
         # the same targets on a changed task, where all three agents were run on it under one tag
         for tag in sorted(n[len("pi2_"):] for n in tagged_groups(env_id) if n.startswith("pi2_")):
-            names = {a: f"{a}_{tag}" for a in AGENTS}
-            if all(load_runs(env_id, n) for n in names.values()):
-                targets.append((f"{env_id} (`{tag}` runs)", *cost_targets(env_id, names)))
+            tag_runs = {a: load_runs(env_id, f"{a}_{tag}") for a in AGENTS}
+            if all(tag_runs.values()):
+                targets.append((f"{env_id} (`{tag}` runs)", *cost_targets(tag_runs)))
     axes[0, 0].legend()
     fig.tight_layout()
     fig.savefig(ROOT / "results" / "pilqr.png", dpi=110)

@@ -149,6 +149,7 @@ def test_cost_targets_of_tagged_runs(tmp_path, monkeypatch):
         path = bench_pilqr.run_path(ENV, agent, 0, tag="t1")
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(rows)
-    finals, reach, ratio, target = bench_pilqr.cost_targets(ENV, {a: f"{a}_t1" for a in bench_pilqr.AGENTS})
+    finals, reach, ratio, target = bench_pilqr.cost_targets({a: bench_pilqr.load_runs(ENV, f"{a}_t1")
+                                                           for a in bench_pilqr.AGENTS})
     assert target == -8.0 and reach == {"lqr_flm": np.inf, "pilqr": 20.0, "pi2": 80.0} and ratio == 4.0
     assert finals["pilqr"].tolist() == [-10.0] and finals["lqr_flm"].tolist() == [-3.0]
