@@ -14,7 +14,9 @@ step size to 0 over each fit (``policy_kwargs: {learning_rate_decay: true}``); t
 the rest change (``_b256``, ``kl025``, ``kl03``, ``dual1``, the door settings; ``onpolicy1000`` samples from the
 network after the first 1000 episodes per condition; ``_l2norm`` runs Reacher with the distance itself as its cost,
 through the variant's ``env_kwargs``; ``_e5`` and ``_4000`` are reruns of their variant evaluated after every
-iteration or run longer, ``RERUNS``). The budget is ``--episodes`` per training condition. Every ``--eval-every``
+iteration or run longer, ``RERUNS``). The budget is ``--episodes`` per training condition; left out, a variant
+runs with the budget of its seeds already on disk, so an added seed compares with them, and a new one with the env's
+(``BUDGETS``: 3000 on Door, 300 elsewhere). Every ``--eval-every``
 episodes per condition the *deterministic network* (``predict``, the mean action) is evaluated on the training
 conditions and on the env's held-out test conditions (Reacher: 300 random targets; blind Insertion2D: the 5 inside
 the training square), one episode each, not counted as training. One CSV per (env, variant, seed) under
@@ -169,10 +171,34 @@ FIELDS = ["iteration", "episodes_per_condition", "env_steps", "heldout_success",
           "wall_s"]  # anchor_fallbacks, controllers_kept: per iteration (absent from older runs)
 FINAL_WINDOW = 3
 EVAL_EVERY = 20  #: default spacing of the evaluations [episodes per condition]
+#: the budget of a variant's first seed per env, (episodes per condition, evaluation spacing): what the issue's
+#: comparisons were run with (Door's policy needs ~1000 episodes per condition to first open the door)
+BUDGETS = {"gps/Reacher-v0": (300, EVAL_EVERY), "gps/Insertion2D-v0": (300, EVAL_EVERY), "gps/Door-v0": (3000, 40)}
+DEFAULT_BUDGET = (300, EVAL_EVERY)
 
 
 def run_path(env_id: str, variant: str, seed: int) -> Path:
     return OUT / env_folder_name(env_id) / f"{variant}_seed{seed}.csv"
+
+
+def run_budget(runs: dict[int, list[dict]]) -> tuple[int, int]:
+    """The budget runs were made with: the episodes per condition of the longest, the spacing of their first
+    evaluation (the shortest, where they differ)."""
+    return (int(max(r[-1]["episodes_per_condition"] for r in runs.values())),
+            int(min(r[0]["episodes_per_condition"] for r in runs.values())))
+
+
+def default_budget(env_id: str, variant: str) -> tuple[tuple[int, int], str]:
+    """The budget a seed of ``variant`` runs with when none is given: a rerun's own, else that of the variant's
+    seeds already on disk (so an added seed compares with them), else the env's ``BUDGETS`` entry.
+    :return: (episodes per condition, evaluation spacing) and where it came from, for the log."""
+    if variant in RERUNS:
+        base, fixed = RERUNS[variant]
+        return (fixed["episodes"], fixed["eval_every"]), f"reruns {base} with its own budget"
+    runs = load_runs(env_id, variant)
+    if runs:
+        return run_budget(runs), f"as its seeds on disk ({', '.join(str(s) for s in sorted(runs))})"
+    return BUDGETS.get(env_id, DEFAULT_BUDGET), f"the default for {env_id}"
 
 
 def write_rows(path: Path, rows: list[dict]) -> None:
@@ -277,9 +303,8 @@ def report(env_id: str, threshold: float) -> None:
              "Made by `scripts/bench_mdgps.py` (its docstring has the method); commands:", "", "```"]
     for v in VARIANTS:
         if runs[v]:
-            episodes = int(max(r[-1]["episodes_per_condition"] for r in runs[v].values()))
+            episodes, every = run_budget(runs[v])
             seeds = " ".join(str(s) for s in sorted(runs[v]))
-            every = int(min(r[0]["episodes_per_condition"] for r in runs[v].values()))  # the first evaluation
             lines.append(f"MUJOCO_GL=egl .venv/bin/python scripts/bench_mdgps.py --env {env_id} --variants {v} "
                          f"--seeds {seeds} --episodes {episodes}" + (f" --eval-every {every}" if every != EVAL_EVERY else ""))
     lines += [f"MUJOCO_GL=egl .venv/bin/python scripts/bench_mdgps.py --env {env_id} --report", "```", "",
@@ -339,9 +364,12 @@ def main(argv=None) -> int:
     parser.add_argument("--variants", nargs="+", default=[v for v in VARIANTS if v not in RERUNS],
                         choices=list(VARIANTS), help="variants to run (default: all but the reruns)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("--episodes", type=int, default=600, help="budget: episodes per training condition")
-    parser.add_argument("--eval-every", type=int, default=EVAL_EVERY,
-                        help="evaluate every this many episodes per condition")
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="budget: episodes per training condition (default: that of the variant's seeds on disk, "
+                             "else 3000 on Door and 300 elsewhere; a rerun always runs with its own)")
+    parser.add_argument("--eval-every", type=int, default=None,
+                        help="evaluate every this many episodes per condition (default: as for --episodes; "
+                             "Door 40, elsewhere 20)")
     parser.add_argument("--threshold", type=float, default=None,
                         help="held-out success of episodes-to-threshold (default: 0.8 on Insertion2D and Door, else 0.9)")
     parser.add_argument("--report", action="store_true", help="only write the table and the figure")
@@ -349,11 +377,17 @@ def main(argv=None) -> int:
     if not args.report:
         for seed in args.seeds:
             for variant in args.variants:
-                episodes, every = args.episodes, args.eval_every
-                if variant in RERUNS:
-                    base, fixed = RERUNS[variant]
-                    episodes, every = fixed["episodes"], fixed["eval_every"]
-                    print(f"{variant} reruns {base}: {episodes} episodes per condition, evaluated every {every}")
+                (episodes, every), source = default_budget(args.env, variant)
+                if variant not in RERUNS:
+                    given = (args.episodes or episodes, args.eval_every or every)
+                    if given != (episodes, every) and source.startswith("as its seeds"):
+                        print(f"warning: {variant} runs with {given[0]} episodes per condition, evaluated every "
+                              f"{given[1]}, unlike its seeds on disk ({episodes}, {every}): the report's table "
+                              f"mixes their budgets", flush=True)
+                    if given != (episodes, every):
+                        (episodes, every), source = given, "as given"
+                print(f"{variant} seed {seed}: {episodes} episodes per condition, evaluated every {every} ({source})",
+                      flush=True)
                 run(args.env, variant, seed, episodes, every)
     report(args.env, THRESHOLDS.get(args.env, 0.9) if args.threshold is None else args.threshold)
     return 0

@@ -72,3 +72,26 @@ def test_reruns_stay_out_of_the_equal_budget_unless_only_they_were_run(tmp_path,
     assert row.startswith(f"| {rerun} | 1 | 120 | s0: 55 |") and row.endswith("| n/a (stops earlier) |")
     assert next(line for line in text.splitlines() if line.startswith(f"| {base} |")).startswith(
         f"| {base} | 1 | 300 | s0: 60 |")
+
+
+def test_a_seed_run_without_a_budget_takes_its_variants_on_disk_else_the_envs(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(bench_mdgps, "OUT", tmp_path / "results" / "mdgps")
+    calls = []
+    monkeypatch.setattr(bench_mdgps, "run", lambda *args: calls.append(args))
+    monkeypatch.setattr(bench_mdgps, "report", lambda *args: None)
+    door, variant = "gps/Door-v0", "door_pilqr_onpolicy_decay"
+    bench_mdgps.main(["--env", door, "--variants", variant, "--seeds", "0"])
+    assert calls[-1] == (door, variant, 0, *bench_mdgps.BUDGETS[door])  # nothing on disk: Door's 3000, every 40
+    # seeds on disk made with another budget: a new seed takes theirs, so the table compares like with like
+    rows = [{**dict.fromkeys(bench_mdgps.FIELDS, 0.0), "episodes_per_condition": e} for e in range(100, 1001, 100)]
+    bench_mdgps.write_rows(bench_mdgps.run_path(door, variant, 3), rows)
+    bench_mdgps.main(["--env", door, "--variants", variant, "--seeds", "4"])
+    assert calls[-1] == (door, variant, 4, 1000, 100)
+    assert "warning" not in capsys.readouterr().out
+    # a budget given that differs from theirs is run as given, with a warning
+    bench_mdgps.main(["--env", door, "--variants", variant, "--seeds", "5", "--episodes", "600"])
+    assert calls[-1] == (door, variant, 5, 600, 100)
+    assert "warning: door_pilqr_onpolicy_decay runs with 600 episodes" in capsys.readouterr().out
+    # a rerun keeps its own budget whatever is given
+    bench_mdgps.main(["--env", door, "--variants", "door_pilqr_onpolicy_decay_4000", "--seeds", "0", "--episodes", "5"])
+    assert calls[-1] == (door, "door_pilqr_onpolicy_decay_4000", 0, 4000, 40)
