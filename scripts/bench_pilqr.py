@@ -64,6 +64,7 @@ FIELDS = ["iteration", "env_steps", "episodes_per_condition", "cost", "success",
           "sample_cost", "sample_success", "sample_s", "update_s", "residual_ratio", "kl", "step_mult"]
 FINAL_WINDOW = 3
 FINAL_ROLLOUTS = 25  #: noisy rollouts of the final controllers per training condition
+PLUG = "gps/Plug-v0"  #: the env of the rollout-success target
 TAG = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")  #: a --tag: one file-name part, never containing "seed"
 RUN_NAME = re.compile(r"(.+)_seed(\d+)")  #: a run CSV's stem: <agent>[_<tag>]_seed<k>
 
@@ -243,14 +244,54 @@ def tagged_runs_table(env_ids: list[str]) -> list[str]:
             runs = load_runs(env_id, name)
             episodes, cost = curve(runs, "cost")
             fresh = final_rollout_success(env_id, name)
-            per_seed = "–" if fresh is None else f"{mean_std(fresh)} ({', '.join(f'{v:.2f}' for v in fresh)})"
+            seeds = "–" if fresh is None else f"{mean_std(fresh)} ({per_seed(fresh)})"
             rows.append(f"| {env_id} | {name} | {len(runs)} | {episodes[-1]:.0f} | {mean_std(final(cost))} | "
-                        f"{mean_std(final(curve(runs, 'success')[1]))} | {per_seed} |")
+                        f"{mean_std(final(curve(runs, 'success')[1]))} | {seeds} |")
     if not rows:
         return []
     return ["", "Runs outside the comparison above (another budget or other env kwargs; the Reading says which):", "",
             "| env | runs | seeds | episodes/cond | final cost | final success | final rollout success (per seed) |",
             "|---|---|---|---|---|---|---|", *rows]
+
+
+def per_seed(values: np.ndarray) -> str:
+    return ", ".join(f"{v:.2f}" for v in values)
+
+
+def plug_rollout_rows() -> list[str]:
+    """Lines of the Plug target's table: PILQR's rollout success at convergence, LQR-FLM's beside it.
+
+    The entry runs (the task as registered) are judged against the target: their final controllers' fresh noisy
+    rollouts where every seed has them, else the last iteration's samples. Below them, each tagged PILQR run set with
+    fresh rollouts on every seed (another socket, budget or setting: the Reading says which), with LQR-FLM's under the
+    same tag where it was run; they are not the entries' runs, so they get no met / not met.
+    """
+    rollout, measure = {}, {}
+    for a in ("pilqr", "lqr_flm"):
+        fresh = final_rollout_success(PLUG, a)
+        rollout[a] = fresh if fresh is not None else curve(load_runs(PLUG, a), "sample_success")[1][:, -1]
+        measure[a] = (f"final controllers, {FINAL_ROLLOUTS} noisy rollouts per condition" if fresh is not None
+                      else "last iteration's rollouts")
+    met = bool(np.all(rollout["pilqr"] == 1.0))
+    lines = ["", "| Plug: PILQR's rollout success at convergence is 100 % | LQR-FLM beside it |", "|---|---|",
+             f"| {'**met**' if met else '**not met**'}: {mean_std(rollout['pilqr'])} (per seed "
+             f"{per_seed(rollout['pilqr'])}; {measure['pilqr']}) | {mean_std(rollout['lqr_flm'])} (per seed "
+             f"{per_seed(rollout['lqr_flm'])}; {measure['lqr_flm']}) |"]
+    for name in (n for n in tagged_groups(PLUG) if n.startswith("pilqr_")):
+        fresh = final_rollout_success(PLUG, name)
+        if fresh is None:
+            continue
+        tag = name[len("pilqr_"):]
+        beside = final_rollout_success(PLUG, f"lqr_flm_{tag}")
+        at_100 = int(np.sum(fresh == 1.0))
+        lines.append(f"| `{tag}` runs: {mean_std(fresh)} (per seed {per_seed(fresh)}; "
+                     f"{at_100} of {len(fresh)} seeds at 100 %) | " +
+                     ("–" if beside is None else f"{mean_std(beside)} (per seed {per_seed(beside)})") + " |")
+    if len(lines) > 4:
+        lines += ["", "The first row is the task as registered with the entries' settings, the one the target is "
+                  "judged on. The rows under it are runs under a `--tag` (another socket, budget or setting: the "
+                  "Reading says which), given as figures and not judged."]
+    return lines
 
 
 def report(env_ids: list[str]) -> None:
@@ -312,20 +353,8 @@ def report(env_ids: list[str]) -> None:
         lines.append(f"| {env_id} | {'**met**' if better else '**not met**'}: {finals['pilqr'].mean():.4g} vs "
                      f"{finals['lqr_flm'].mean():.4g} | {'**met**' if ratio >= 5 else '**not met**'}: target {target:.4g}; "
                      f"PI2 {reach['pi2']:.0f}, PILQR {reach['pilqr']:.0f} episodes/cond → {ratio:.1f}× |")
-    if "gps/Plug-v0" in present:
-        # at convergence: the final controllers' fresh rollouts where measured, else the last iteration's samples
-        rollout, measure = {}, {}
-        for a in ("pilqr", "lqr_flm"):
-            fresh = final_rollout_success("gps/Plug-v0", a)
-            rollout[a] = fresh if fresh is not None else curve(load_runs("gps/Plug-v0", a), "sample_success")[1][:, -1]
-            measure[a] = (f"final controllers, {FINAL_ROLLOUTS} noisy rollouts per condition" if fresh is not None
-                          else "last iteration's rollouts")
-        met = bool(np.all(rollout["pilqr"] == 1.0))
-        lines += ["", "| Plug: PILQR's rollout success at convergence is 100 % | LQR-FLM beside it |", "|---|---|",
-                  f"| {'**met**' if met else '**not met**'}: {mean_std(rollout['pilqr'])} (per seed "
-                  f"{', '.join(f'{v:.2f}' for v in rollout['pilqr'])}; {measure['pilqr']}) | "
-                  f"{mean_std(rollout['lqr_flm'])} (per seed {', '.join(f'{v:.2f}' for v in rollout['lqr_flm'])}; "
-                  f"{measure['lqr_flm']}) |"]
+    if PLUG in present:
+        lines += plug_rollout_rows()
     lines += ["", "PI2's final cost is what it reaches within its budget (the episodes/cond column), not a converged "
               "value: on these machines 5 seeds × 4 envs of PI2 took most of the session."]
     lines += tagged_runs_table(env_ids)

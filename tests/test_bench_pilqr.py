@@ -153,3 +153,34 @@ def test_cost_targets_of_tagged_runs(tmp_path, monkeypatch):
                                                            for a in bench_pilqr.AGENTS})
     assert target == -8.0 and reach == {"lqr_flm": np.inf, "pilqr": 20.0, "pi2": 80.0} and ratio == 4.0
     assert finals["pilqr"].tolist() == [-10.0] and finals["lqr_flm"].tolist() == [-3.0]
+
+
+def test_report_scores_a_tag_run_with_all_three_agents_and_lists_tagged_plug_rollouts(tmp_path, monkeypatch):
+    """The report's own loop: a tag run with all three agents gets a Targets row; a tag run of PILQR alone does not,
+    but its fresh rollouts are listed under the Plug target's row, which is judged on the entry runs only."""
+    monkeypatch.setattr(bench_pilqr, "OUT", tmp_path / "runs")
+    monkeypatch.setattr(bench_pilqr, "ROOT", tmp_path)
+    (tmp_path / "results").mkdir()
+    plug = bench_pilqr.PLUG
+
+    def write(name, costs, rollout=None):
+        agent, _, tag = name.partition("_")
+        path = bench_pilqr.run_path(plug, agent, 0, tag or None)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("iteration,episodes_per_condition,cost,success,sample_success\n" + "".join(
+            f"{i + 1},{10 * (i + 1)},{c},1.0,1.0\n" for i, c in enumerate(costs)))
+        if rollout is not None:
+            bench_pilqr.final_path(plug, agent, 0, tag or None).write_text(json.dumps({"rollout_success": rollout}))
+
+    for tag in ("", "_t1"):
+        write("pi2" + tag, [-1, -2, -3, -4, -5])
+        write("pilqr" + tag, [-6] * 5, rollout=1.0 if tag else 0.9)
+        write("lqr_flm" + tag, [-2] * 5, rollout=0.5)
+    write("pilqr_t2", [-6] * 5, rollout=0.8)  # PILQR only: no cost targets for t2
+    bench_pilqr.report([plug])
+    text = (tmp_path / "results" / "pilqr.md").read_text()
+    targets = [line for line in text.splitlines() if line.startswith(f"| {plug}") and "**" in line]
+    assert [line.split(" | ")[0] for line in targets] == [f"| {plug}", f"| {plug} (`t1` runs)"]
+    assert "**not met**: 0.9 ± 0 (per seed 0.90;" in text  # the entry runs are judged
+    assert "| `t1` runs: 1 ± 0 (per seed 1.00; 1 of 1 seeds at 100 %) | 0.5 ± 0 (per seed 0.50) |" in text
+    assert "| `t2` runs: 0.8 ± 0 (per seed 0.80; 0 of 1 seeds at 100 %) | – |" in text
