@@ -11,12 +11,12 @@ original PILQR tasks' covariance damping 10; ``pilqr_n5_d10_kl05``: and PI2's KL
 ``GPS`` with its entry of ``scripts/hyperparams/gps.yml`` (the latter with one hidden layer of 40), and
 ``lqr_flm_net40`` LQR-FLM-MDGPS with that one hidden layer of 40; a ``_decay`` suffix anneals the network's Adam
 step size to 0 over each fit (``policy_kwargs: {learning_rate_decay: true}``); the comments at ``VARIANTS`` say what
-the rest change (``_b256``, ``kl025``, ``kl03``, ``dual1``, the door settings; ``onpolicy1000`` samples from the
-network after the first 1000 episodes per condition; ``_l2norm`` runs Reacher with the distance itself as its cost,
-through the variant's ``env_kwargs``; ``_e5`` and ``_4000`` are reruns of their variant evaluated after every
-iteration or run longer, ``RERUNS``). The budget is ``--episodes`` per training condition; left out, a variant
-runs with the budget of its seeds already on disk, so an added seed compares with them, and a new one with the env's
-(``BUDGETS``: 3000 on Door, 300 elsewhere). Every ``--eval-every``
+the rest change (``_b256``, ``kl025``, ``kl03``, ``dual1``, ``dual10``, ``const_dual1``, the door settings;
+``onpolicy1000`` samples from the network after the first 1000 episodes per condition; ``_l2norm`` runs Reacher with
+the distance itself as its cost, through the variant's ``env_kwargs``; ``_e5`` and ``_4000`` are reruns of their
+variant evaluated after every iteration or run longer, ``RERUNS``). The budget is ``--episodes`` per training
+condition; left out, a variant runs with the budget of its seeds already on disk, so an added seed compares with
+them, and a new one with the env's (``BUDGETS``: 3000 on Door, 300 elsewhere). Every ``--eval-every``
 episodes per condition the *deterministic network* (``predict``, the mean action) is evaluated on the training
 conditions and on the env's held-out test conditions (Reacher: 300 random targets; blind Insertion2D: the 5 inside
 the training square), one episode each, not counted as training. One CSV per (env, variant, seed) under
@@ -141,6 +141,12 @@ VARIANTS["gps_net40_decay_dual1"] = {**VARIANTS["gps_net40_decay"], "dual_rate":
 #: more than the blind network can follow between fits
 VARIANTS["gps_net40_decay_kl01"] = {**VARIANTS["gps_net40_decay"], "kl_step": 0.1}
 VARIANTS["gps_net40_decay_inner4"] = {**VARIANTS["gps_net40_decay"], "inner_iterations": 4}
+#: and with the controllers made to move toward the network: the laplace rule shrinks GPS's step multiplier to
+#: 0.02-0.3 late in the run (KL 0.3-3 nats per iteration), while the network's KL to the controllers stays at 8-60
+#: nats (MDGPS: 0.2-2), so the controllers stop short of anything the blind network can follow. A constant step
+#: (0.2 T nats per iteration) with λ raised 10x faster, and λ raised 100x faster with the laplace rule
+VARIANTS["gps_net40_decay_const_dual1"] = {**VARIANTS["gps_net40_decay"], "step_rule": "const", "dual_rate": 1.0}
+VARIANTS["gps_net40_decay_dual10"] = {**VARIANTS["gps_net40_decay"], "dual_rate": 10.0}
 #: Reacher only (ReacherEnv's cost kwargs): the cost of the original's MDGPS reacher (mjc_reacher_images) and of
 #: Gymnasium's Reacher, the distance itself, l1·√(α + d²) with l1 = 1, l2 = 0, instead of ½ l2 d² + ½ l1 log(α + d²).
 #: A cone, which the local quadratic model gets wrong away from the trajectory it is expanded on (PILQR's case).
