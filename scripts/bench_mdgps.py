@@ -154,6 +154,17 @@ VARIANTS["gps_net40_decay_dual10"] = {**VARIANTS["gps_net40_decay"], "dual_rate"
 L2_NORM_COST = {"penalty": "sqrt", "l1": 1.0, "l2": 0.0}
 for _name in ("lqr_flm_kl03_decay", "pilqr_n5_d10_kl025_decay", "pi2_decay"):
     VARIANTS[f"{_name}_l2norm"] = {**VARIANTS[_name], "env_kwargs": L2_NORM_COST}
+#: Reacher's distance cost with both LQR steps doubled (LQR-FLM-MDGPS 0.6 T, PILQR-MDGPS's schedule 0.8 -> 0.4):
+#: from 0.2 T to 0.3 T LQR-FLM-MDGPS got faster; if a larger step makes the fitted model's errors cost LQR-FLM more than
+#: PILQR, whose PI2 half sees the true cost, each at its own best step would not tie (run as the _e5 reruns only)
+VARIANTS["lqr_flm_kl06_decay_l2norm"] = {**VARIANTS["lqr_flm_kl03_decay_l2norm"], "kl_step": 0.6}
+VARIANTS["pilqr_n5_d10_kl025_step2x_decay_l2norm"] = {**VARIANTS["pilqr_n5_d10_kl025_decay_l2norm"],
+                                                      "kl_step": [0.8, 0.4]}
+#: and tripled (0.9 T; 1.2 -> 0.6): at 2x LQR-FLM-MDGPS's held-out success fell back after 80 episodes per
+#: condition while PILQR-MDGPS's kept rising
+VARIANTS["lqr_flm_kl09_decay_l2norm"] = {**VARIANTS["lqr_flm_kl03_decay_l2norm"], "kl_step": 0.9}
+VARIANTS["pilqr_n5_d10_kl025_step3x_decay_l2norm"] = {**VARIANTS["pilqr_n5_d10_kl025_decay_l2norm"],
+                                                      "kl_step": [1.2, 0.6]}
 #: Door: the original door config's on-policy sampling with the annealed fit (each helped on its own)
 VARIANTS["door_pilqr_onpolicy_decay"] = with_policy("door_pilqr_onpolicy", learning_rate_decay=True)
 #: Door: the annealed off-policy variant for its first 1000 episodes per condition (50 iterations of 20), on-policy after:
@@ -162,7 +173,9 @@ VARIANTS["door_pilqr_onpolicy_decay"] = with_policy("door_pilqr_onpolicy", learn
 VARIANTS["door_pilqr_decay_onpolicy1000"] = {**VARIANTS["door_pilqr_decay"], "sample_on_policy": True,
                                              "on_policy_start": 50}
 #: reruns: Reacher's distance-cost pair evaluated after every iteration, Door's on-policy annealed variant run longer
-for _name in ("lqr_flm_kl03_decay_l2norm", "pilqr_n5_d10_kl025_decay_l2norm"):
+for _name in ("lqr_flm_kl03_decay_l2norm", "pilqr_n5_d10_kl025_decay_l2norm", "lqr_flm_kl06_decay_l2norm",
+              "pilqr_n5_d10_kl025_step2x_decay_l2norm", "lqr_flm_kl09_decay_l2norm",
+              "pilqr_n5_d10_kl025_step3x_decay_l2norm"):
     add_rerun(f"{_name}_e5", _name, episodes=120, eval_every=5)
 add_rerun("door_pilqr_onpolicy_decay_4000", "door_pilqr_onpolicy_decay", episodes=4000, eval_every=40)
 #: the held-out conditions scored, where not all: blind Insertion2D's target is the positions inside the training
