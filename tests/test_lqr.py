@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 import scipy.optimize
+from helpers_random import random_controller, random_spd
 
 from gps_agents.box_qp import box_qp
-from gps_agents.linear_gaussian import LinearGaussianController
 from gps_agents.lqr import (
     anchor_surrogate,
     backward_pass,
@@ -17,27 +17,15 @@ from gps_agents.lqr import (
 )
 
 
-def random_spd(rng, n, scale=1.0, jitter=0.5):
-    A = rng.standard_normal((n, n))
-    return scale * (A @ A.T / n + jitter * np.eye(n))
-
-
 def random_problem(rng, T=8, dX=3, dU=2, noise=0.0):
     n = dX + dU
     F = np.concatenate([np.eye(dX) + 0.2 * rng.standard_normal((T, dX, dX)), 0.5 * rng.standard_normal((T, dX, dU))],
                        axis=2)
     f = 0.1 * rng.standard_normal((T, dX))
-    C = np.stack([random_spd(rng, n) for _ in range(T)])
+    C = np.stack([random_spd(rng, n, jitter=0.5) for _ in range(T)])
     c = rng.standard_normal((T, n))
-    D = np.stack([noise * random_spd(rng, dX) for _ in range(T)])
+    D = np.stack([noise * random_spd(rng, dX, jitter=0.5) for _ in range(T)])
     return F, f, C, c, D
-
-
-def random_controller(rng, T, dX, dU, gain=0.3):
-    K = gain * rng.standard_normal((T, dU, dX))
-    k = rng.standard_normal((T, dU))
-    cov = np.stack([random_spd(rng, dU, 0.3) for _ in range(T)])
-    return LinearGaussianController.from_covariance(K, k, cov)
 
 
 def kkt_solution(F, f, C, c, x0):
@@ -101,7 +89,7 @@ def test_long_horizon_gains_match_discrete_are():
     dX, dU, T = 4, 2, 400
     A = np.eye(dX) + 0.1 * rng.standard_normal((dX, dX))
     Bm = rng.standard_normal((dX, dU))
-    Q, R = random_spd(rng, dX), random_spd(rng, dU)
+    Q, R = random_spd(rng, dX, jitter=0.5), random_spd(rng, dU, jitter=0.5)
     C = np.tile(scipy.linalg.block_diag(Q, R), (T, 1, 1))
     F = np.tile(np.hstack([A, Bm]), (T, 1, 1))
     result = backward_pass(F, np.zeros((T, dX)), C, np.zeros((T, dX + dU)))
@@ -132,8 +120,8 @@ def test_forward_marginals_match_monte_carlo():
     rng = np.random.default_rng(2)
     T, dX, dU = 6, 3, 2
     F, f, _, _, D = random_problem(rng, T, dX, dU, noise=0.05)
-    ctrl = random_controller(rng, T, dX, dU)
-    x0_mean, x0_cov = rng.standard_normal(dX), random_spd(rng, dX, 0.1)
+    ctrl = random_controller(rng, T, dX, dU, scale=0.3, jitter=0.5)
+    x0_mean, x0_cov = rng.standard_normal(dX), random_spd(rng, dX, scale=0.1, jitter=0.5)
     marg = forward_pass(ctrl, F, f, D, x0_mean, x0_cov)
     X, U = sample_trajectories(ctrl, F, f, D, x0_mean, x0_cov, N_MC, rng)
     Y = np.concatenate([X, U], axis=2)
@@ -152,8 +140,8 @@ def test_trajectory_kl_matches_monte_carlo_and_is_zero_on_itself():
     rng = np.random.default_rng(3)
     T, dX, dU = 6, 3, 2
     F, f, _, _, D = random_problem(rng, T, dX, dU, noise=0.05)
-    new, old = random_controller(rng, T, dX, dU), random_controller(rng, T, dX, dU)
-    x0_mean, x0_cov = rng.standard_normal(dX), random_spd(rng, dX, 0.1)
+    new, old = (random_controller(rng, T, dX, dU, scale=0.3, jitter=0.5) for _ in range(2))
+    x0_mean, x0_cov = rng.standard_normal(dX), random_spd(rng, dX, scale=0.1, jitter=0.5)
     marg = forward_pass(new, F, f, D, x0_mean, x0_cov)
     kl = trajectory_kl(new, old, marg).sum()
     X, U = sample_trajectories(new, F, f, D, x0_mean, x0_cov, N_MC, rng)
@@ -167,8 +155,8 @@ def test_expected_cost_matches_monte_carlo():
     rng = np.random.default_rng(4)
     T, dX, dU = 5, 3, 2
     F, f, C, c, D = random_problem(rng, T, dX, dU, noise=0.05)
-    ctrl = random_controller(rng, T, dX, dU)
-    x0_mean, x0_cov = rng.standard_normal(dX), random_spd(rng, dX, 0.1)
+    ctrl = random_controller(rng, T, dX, dU, scale=0.3, jitter=0.5)
+    x0_mean, x0_cov = rng.standard_normal(dX), random_spd(rng, dX, scale=0.1, jitter=0.5)
     J = expected_cost(forward_pass(ctrl, F, f, D, x0_mean, x0_cov), C, c, 1.5)
     X, U = sample_trajectories(ctrl, F, f, D, x0_mean, x0_cov, N_MC, rng)
     Y = np.concatenate([X, U], axis=2)
@@ -180,7 +168,7 @@ def test_anchor_form_with_huge_eta_returns_the_anchor():
     rng = np.random.default_rng(5)
     T, dX, dU = 7, 3, 2
     F, f, C, c, _ = random_problem(rng, T, dX, dU)
-    anchor = random_controller(rng, T, dX, dU)
+    anchor = random_controller(rng, T, dX, dU, scale=0.3, jitter=0.5)
     Ct, ct = anchor_surrogate(C, c, anchor, eta=1e9)
     new = controller_from_backward(backward_pass(F, f, Ct, ct))
     np.testing.assert_allclose(new.K, anchor.K, atol=1e-6)
@@ -216,7 +204,7 @@ def test_box_qp_matches_a_bounded_reference_solver():
     rng = np.random.default_rng(8)
     for _ in range(20):
         n = rng.integers(1, 6)
-        H = random_spd(rng, n)
+        H = random_spd(rng, n, jitter=0.5)
         g = 3 * rng.standard_normal(n)
         lo, hi = -rng.uniform(0.1, 1, n), rng.uniform(0.1, 1, n)
         x, free = np.zeros(n), np.empty(n, dtype=bool)
@@ -250,7 +238,7 @@ def test_dynamics_hessian_term_enters_q():
     F, f, C, c, _ = random_problem(rng, T, dX, dU)
     n = dX + dU
     H = np.zeros((T, dX, n, n))
-    H[0] = np.stack([0.3 * random_spd(rng, n) for _ in range(dX)])
+    H[0] = np.stack([0.3 * random_spd(rng, n, jitter=0.5) for _ in range(dX)])
     res = backward_pass(F, f, C, c, dynamics_hessians=H)
     Vx1, Vxx1 = res.Vx[1], res.Vxx[1]
     Qyy = C[0] + F[0].T @ Vxx1 @ F[0] + np.einsum("i,ijk->jk", Vx1, H[0])
