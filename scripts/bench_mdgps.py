@@ -381,7 +381,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="gps/Reacher-v0", help="env id")
     parser.add_argument("--variants", nargs="+", default=[v for v in VARIANTS if v not in RERUNS],
-                        choices=list(VARIANTS), help="variants to run (default: all but the reruns)")
+                        choices=list(VARIANTS), metavar="VARIANT",
+                        help="variants to run (default: all but the reruns; the names are the keys of VARIANTS)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--episodes", type=int, default=None,
                         help="budget: episodes per training condition (default: that of the variant's seeds on disk, "
