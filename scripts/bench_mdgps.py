@@ -38,6 +38,7 @@ A hand-written section from a line starting with ``## Reading`` to the end of th
 from __future__ import annotations
 
 import argparse
+import collections
 import copy
 import csv
 import sys
@@ -160,7 +161,7 @@ for _name in ("lqr_flm_kl03_decay", "pilqr_n5_d10_kl025_decay", "pi2_decay"):
 VARIANTS["lqr_flm_kl06_decay_l2norm"] = {**VARIANTS["lqr_flm_kl03_decay_l2norm"], "kl_step": 0.6}
 VARIANTS["pilqr_n5_d10_kl025_step2x_decay_l2norm"] = {**VARIANTS["pilqr_n5_d10_kl025_decay_l2norm"],
                                                       "kl_step": [0.8, 0.4]}
-#: and tripled (0.9 T; 1.2 -> 0.6): at 2x LQR-FLM-MDGPS's held-out success fell back after 80 episodes per
+#: and tripled (0.9 T; 1.2 -> 0.6): at 2x LQR-FLM-MDGPS's held-out success fell back after 75 episodes per
 #: condition while PILQR-MDGPS's kept rising
 VARIANTS["lqr_flm_kl09_decay_l2norm"] = {**VARIANTS["lqr_flm_kl03_decay_l2norm"], "kl_step": 0.9}
 VARIANTS["pilqr_n5_d10_kl025_step3x_decay_l2norm"] = {**VARIANTS["pilqr_n5_d10_kl025_decay_l2norm"],
@@ -200,24 +201,56 @@ def run_path(env_id: str, variant: str, seed: int) -> Path:
     return OUT / env_folder_name(env_id) / f"{variant}_seed{seed}.csv"
 
 
+def seed_budgets(runs: dict[int, list[dict]]) -> dict[int, tuple[int, int]]:
+    """Each run's budget: its last evaluation's episodes per condition and its first's (the spacing)."""
+    return {seed: (int(r[-1]["episodes_per_condition"]), int(r[0]["episodes_per_condition"]))
+            for seed, r in runs.items()}
+
+
 def run_budget(runs: dict[int, list[dict]]) -> tuple[int, int]:
-    """The budget runs were made with: the episodes per condition of the longest, the spacing of their first
-    evaluation (the shortest, where they differ)."""
-    return (int(max(r[-1]["episodes_per_condition"] for r in runs.values())),
-            int(min(r[0]["episodes_per_condition"] for r in runs.values())))
+    """The budget a report's command line gives for runs: the episodes per condition of the longest, the spacing
+    of their first evaluation (the shortest, where they differ)."""
+    budgets = seed_budgets(runs).values()
+    return max(b[0] for b in budgets), min(b[1] for b in budgets)
 
 
-def default_budget(env_id: str, variant: str) -> tuple[tuple[int, int], str]:
-    """The budget a seed of ``variant`` runs with when none is given: a rerun's own, else that of the variant's
-    seeds already on disk (so an added seed compares with them), else the env's ``BUDGETS`` entry.
-    :return: (episodes per condition, evaluation spacing) and where it came from, for the log."""
+def choose_budget(env_id: str, variant: str, episodes: int | None = None,
+                  eval_every: int | None = None) -> tuple[tuple[int, int], str, list[str]]:
+    """The budget one more seed of ``variant`` runs with, where it came from and what to warn about.
+
+    A rerun runs with its own budget, whatever is given. Otherwise ``episodes`` and ``eval_every`` where given, the
+    rest from the variant's finished seeds on disk (the budget most of them share, so an added seed compares with
+    them), else from the env's ``BUDGETS`` entry. Warnings: a budget given that differs from the seeds' on disk,
+    seeds on disk that differ among themselves, and unfinished runs (``.part``), whose budget cannot be read.
+    :return: (episodes per condition, evaluation spacing), its source for the log, the warnings.
+    """
     if variant in RERUNS:
         base, fixed = RERUNS[variant]
-        return (fixed["episodes"], fixed["eval_every"]), f"reruns {base} with its own budget"
-    runs = load_runs(env_id, variant)
-    if runs:
-        return run_budget(runs), f"as its seeds on disk ({', '.join(str(s) for s in sorted(runs))})"
-    return BUDGETS.get(env_id, DEFAULT_BUDGET), f"the default for {env_id}"
+        ignored = [] if episodes is None and eval_every is None else [
+            f"{variant} is a rerun of {base}: it ignores --episodes/--eval-every"]
+        return (fixed["episodes"], fixed["eval_every"]), f"reruns {base} with its own budget", ignored
+    warnings = []
+    unfinished = sorted((OUT / env_folder_name(env_id)).glob(f"{variant}_seed*.part"))
+    if unfinished:
+        warnings.append(f"{len(unfinished)} unfinished run(s) of {variant} on disk "
+                        f"({', '.join(p.name for p in unfinished)}): their budget is not known, so not compared")
+    on_disk = seed_budgets(load_runs(env_id, variant))
+    if on_disk:
+        counts = collections.Counter(on_disk.values())
+        default, _ = counts.most_common(1)[0]
+        source = f"as its seeds on disk ({', '.join(str(s) for s in sorted(on_disk))})"
+        if len(counts) > 1:
+            warnings.append(f"{variant}'s seeds on disk differ in budget ({dict(sorted(on_disk.items()))}); "
+                            f"the most common, {default}, is the default")
+    else:
+        default, source = BUDGETS.get(env_id, DEFAULT_BUDGET), f"the default for {env_id}"
+    budget = (episodes or default[0], eval_every or default[1])
+    if budget != default:
+        if on_disk:
+            warnings.append(f"{variant} runs with {budget[0]} episodes per condition, evaluated every {budget[1]}, "
+                            f"unlike its seeds on disk {default}: the report's table mixes their budgets")
+        source = "as given"
+    return budget, source, warnings
 
 
 def write_rows(path: Path, rows: list[dict]) -> None:
@@ -397,15 +430,13 @@ def main(argv=None) -> int:
     if not args.report:
         for seed in args.seeds:
             for variant in args.variants:
-                (episodes, every), source = default_budget(args.env, variant)
-                if variant not in RERUNS:
-                    given = (args.episodes or episodes, args.eval_every or every)
-                    if given != (episodes, every) and source.startswith("as its seeds"):
-                        print(f"warning: {variant} runs with {given[0]} episodes per condition, evaluated every "
-                              f"{given[1]}, unlike its seeds on disk ({episodes}, {every}): the report's table "
-                              f"mixes their budgets", flush=True)
-                    if given != (episodes, every):
-                        (episodes, every), source = given, "as given"
+                if run_path(args.env, variant, seed).exists():  # done: no budget to choose
+                    print(f"skip {variant} seed {seed} (done)")
+                    continue
+                (episodes, every), source, warnings = choose_budget(args.env, variant, args.episodes,
+                                                                    args.eval_every)
+                for warning in warnings:
+                    print(f"warning: {warning}", flush=True)
                 print(f"{variant} seed {seed}: {episodes} episodes per condition, evaluated every {every} ({source})",
                       flush=True)
                 run(args.env, variant, seed, episodes, every)

@@ -41,7 +41,8 @@ def test_a_rerun_has_its_base_settings_its_own_run_arguments_and_runs_only_when_
         assert set(fixed) == {"episodes", "eval_every"} and rerun not in parser_default
 
 
-def test_main_runs_a_rerun_with_its_own_budget_and_spacing(monkeypatch):
+def test_main_runs_a_rerun_with_its_own_budget_and_spacing(tmp_path, monkeypatch):
+    monkeypatch.setattr(bench_mdgps, "OUT", tmp_path / "results" / "mdgps")  # no seeds on disk
     calls = []
     monkeypatch.setattr(bench_mdgps, "run", lambda *args: calls.append(args))
     monkeypatch.setattr(bench_mdgps, "report", lambda *args: None)
@@ -80,18 +81,38 @@ def test_a_seed_run_without_a_budget_takes_its_variants_on_disk_else_the_envs(tm
     monkeypatch.setattr(bench_mdgps, "run", lambda *args: calls.append(args))
     monkeypatch.setattr(bench_mdgps, "report", lambda *args: None)
     door, variant = "gps/Door-v0", "door_pilqr_onpolicy_decay"
-    bench_mdgps.main(["--env", door, "--variants", variant, "--seeds", "0"])
-    assert calls[-1] == (door, variant, 0, *bench_mdgps.BUDGETS[door])  # nothing on disk: Door's 3000, every 40
+
+    def on_disk(seed, last, every):
+        rows = [{**dict.fromkeys(bench_mdgps.FIELDS, 0.0), "episodes_per_condition": e}
+                for e in range(every, last + 1, every)]
+        bench_mdgps.write_rows(bench_mdgps.run_path(door, variant, seed), rows)
+
+    def main(*argv):
+        bench_mdgps.main(["--env", door, "--variants", *argv])
+        return calls[-1], capsys.readouterr().out
+
+    assert main(variant, "--seeds", "0")[0] == (door, variant, 0, *bench_mdgps.BUDGETS[door])  # nothing on disk
     # seeds on disk made with another budget: a new seed takes theirs, so the table compares like with like
-    rows = [{**dict.fromkeys(bench_mdgps.FIELDS, 0.0), "episodes_per_condition": e} for e in range(100, 1001, 100)]
-    bench_mdgps.write_rows(bench_mdgps.run_path(door, variant, 3), rows)
-    bench_mdgps.main(["--env", door, "--variants", variant, "--seeds", "4"])
-    assert calls[-1] == (door, variant, 4, 1000, 100)
-    assert "warning" not in capsys.readouterr().out
-    # a budget given that differs from theirs is run as given, with a warning
-    bench_mdgps.main(["--env", door, "--variants", variant, "--seeds", "5", "--episodes", "600"])
-    assert calls[-1] == (door, variant, 5, 600, 100)
-    assert "warning: door_pilqr_onpolicy_decay runs with 600 episodes" in capsys.readouterr().out
-    # a rerun keeps its own budget whatever is given
-    bench_mdgps.main(["--env", door, "--variants", "door_pilqr_onpolicy_decay_4000", "--seeds", "0", "--episodes", "5"])
-    assert calls[-1] == (door, "door_pilqr_onpolicy_decay_4000", 0, 4000, 40)
+    on_disk(3, 1000, 100)
+    call, out = main(variant, "--seeds", "4")
+    assert call == (door, variant, 4, 1000, 100) and "warning" not in out
+    # only the spacing given: the episodes still come from disk, and the difference is warned about
+    call, out = main(variant, "--seeds", "4", "--eval-every", "50")
+    assert call == (door, variant, 4, 1000, 50) and "warning: door_pilqr_onpolicy_decay runs with 1000" in out
+    # a differing budget given is run as given, with a warning; a seed so made does not become the default
+    on_disk(5, 600, 100)
+    on_disk(6, 1000, 100)
+    call, out = main(variant, "--seeds", "7", "--episodes", "600")
+    assert call == (door, variant, 7, 600, 100) and "runs with 600 episodes" in out and "differ in budget" in out
+    call, out = main(variant, "--seeds", "7")
+    assert call == (door, variant, 7, 1000, 100) and "the most common, (1000, 100)" in out
+    # an unfinished run is named (its budget cannot be read); a finished seed is skipped without a budget
+    bench_mdgps.run_path(door, variant, 8).with_suffix(".part").write_text("")
+    n = len(calls)
+    bench_mdgps.main(["--env", door, "--variants", variant, "--seeds", "3", "9"])
+    out = capsys.readouterr().out
+    assert calls[n:] == [(door, variant, 9, 1000, 100)] and "skip door_pilqr_onpolicy_decay seed 3 (done)" in out
+    assert "unfinished run(s)" in out and "seed8.part" in out
+    # a rerun keeps its own budget whatever is given, and says it ignores what was
+    call, out = main("door_pilqr_onpolicy_decay_4000", "--seeds", "0", "--episodes", "5")
+    assert call == (door, "door_pilqr_onpolicy_decay_4000", 0, 4000, 40) and "ignores --episodes" in out

@@ -163,20 +163,19 @@ def test_report_scores_a_tag_run_with_all_three_agents_and_lists_tagged_plug_rol
     (tmp_path / "results").mkdir()
     plug = bench_pilqr.PLUG
 
-    def write(name, costs, rollout=None):
-        agent, _, tag = name.partition("_")
-        path = bench_pilqr.run_path(plug, agent, 0, tag or None)
+    def write(agent, tag, costs, rollout=None):
+        path = bench_pilqr.run_path(plug, agent, 0, tag)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text("iteration,episodes_per_condition,cost,success,sample_success\n" + "".join(
             f"{i + 1},{10 * (i + 1)},{c},1.0,1.0\n" for i, c in enumerate(costs)))
         if rollout is not None:
-            bench_pilqr.final_path(plug, agent, 0, tag or None).write_text(json.dumps({"rollout_success": rollout}))
+            bench_pilqr.final_path(plug, agent, 0, tag).write_text(json.dumps({"rollout_success": rollout}))
 
-    for tag in ("", "_t1"):
-        write("pi2" + tag, [-1, -2, -3, -4, -5])
-        write("pilqr" + tag, [-6] * 5, rollout=1.0 if tag else 0.9)
-        write("lqr_flm" + tag, [-2] * 5, rollout=0.5)
-    write("pilqr_t2", [-6] * 5, rollout=0.8)  # PILQR only: no cost targets for t2
+    for tag in (None, "t1"):
+        write("pi2", tag, [-1, -2, -3, -4, -5])
+        write("pilqr", tag, [-6] * 5, rollout=1.0 if tag else 0.9)
+        write("lqr_flm", tag, [-2] * 5, rollout=0.5)
+    write("pilqr", "t2", [-6] * 5, rollout=0.8)  # PILQR only: no cost targets for t2
     bench_pilqr.report([plug])
     text = (tmp_path / "results" / "pilqr.md").read_text()
     targets = [line for line in text.splitlines() if line.startswith(f"| {plug}") and "**" in line]
