@@ -1,6 +1,6 @@
 """The project's main job on a default task: train, save, evaluate and plot (``make demo``).
 
-    python scripts/demo.py                                  # LQR-FLM on gps/Insertion2D-v0, about a minute
+    python scripts/demo.py                                  # LQR-FLM on gps/Insertion2D-v0, 1-2 minutes
     python scripts/demo.py --algo ilqg --env gps/Pendulum-v0 -o /tmp/demo     # ILQG swing-up, seconds
 
 It runs ``scripts/train.py`` (with a progress bar), then ``scripts/evaluate.py`` on the trained agent
