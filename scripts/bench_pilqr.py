@@ -255,6 +255,7 @@ def tagged_runs_table(env_ids: list[str]) -> list[str]:
 
 
 def per_seed(values: np.ndarray) -> str:
+    """Per-seed values as the tables list them: ``0.93, 0.84, …``."""
     return ", ".join(f"{v:.2f}" for v in values)
 
 
