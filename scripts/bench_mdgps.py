@@ -168,6 +168,10 @@ VARIANTS["pilqr_n5_d10_kl025_step3x_decay_l2norm"] = {**VARIANTS["pilqr_n5_d10_k
                                                       "kl_step": [1.2, 0.6]}
 #: Door: the original door config's on-policy sampling with the annealed fit (each helped on its own)
 VARIANTS["door_pilqr_onpolicy_decay"] = with_policy("door_pilqr_onpolicy", learning_rate_decay=True)
+#: and with the door config's network too (two hidden layers of 100, 4000 Adam steps per fit): the original's door
+#: settings complete, annealed
+VARIANTS["door_pilqr_onpolicy_decay_net100"] = with_policy("door_pilqr_onpolicy_decay", net_arch=[100, 100],
+                                                           iterations=4000)
 #: Door: the annealed off-policy variant for its first 1000 episodes per condition (50 iterations of 20), on-policy after:
 #: off-policy, all 3 seeds first met the target at 560-720 and then declined; on-policy, 6 of 7 held it to 3000 but four
 #: first met it late (1360-2640) while the network sampled itself before it could open the door
