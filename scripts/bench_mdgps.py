@@ -142,10 +142,10 @@ VARIANTS["gps_net40_decay_dual1"] = {**VARIANTS["gps_net40_decay"], "dual_rate":
 #: more than the blind network can follow between fits
 VARIANTS["gps_net40_decay_kl01"] = {**VARIANTS["gps_net40_decay"], "kl_step": 0.1}
 VARIANTS["gps_net40_decay_inner4"] = {**VARIANTS["gps_net40_decay"], "inner_iterations": 4}
-#: and with the controllers made to move toward the network: the laplace rule shrinks GPS's step multiplier to
-#: 0.02-0.3 late in the run (KL 0.3-3 nats per iteration), while the network's KL to the controllers stays at 8-60
-#: nats (MDGPS: 0.2-2), so the controllers stop short of anything the blind network can follow. A constant step
-#: (0.2 T nats per iteration) with λ raised 10x faster, and λ raised 100x faster with the laplace rule
+#: and with the controllers made to move toward the network: late in the run the laplace rule has shrunk GPS's step
+#: multiplier to mostly 0.02-0.3 (KL mostly 0.3-3 nats per iteration), while the network's KL to the controllers stays
+#: at mostly 8-60 nats (median 31; MDGPS 0.65), so the controllers never come to where the network is. A constant
+#: step (0.2 T nats per iteration) with λ raised 10x faster, and λ raised 100x faster with the laplace rule
 VARIANTS["gps_net40_decay_const_dual1"] = {**VARIANTS["gps_net40_decay"], "step_rule": "const", "dual_rate": 1.0}
 VARIANTS["gps_net40_decay_dual10"] = {**VARIANTS["gps_net40_decay"], "dual_rate": 10.0}
 #: Reacher only (ReacherEnv's cost kwargs): the cost of the original's MDGPS reacher (mjc_reacher_images) and of
@@ -195,10 +195,11 @@ FIELDS = ["iteration", "episodes_per_condition", "env_steps", "heldout_success",
           "wall_s"]  # anchor_fallbacks, controllers_kept: per iteration (absent from older runs)
 FINAL_WINDOW = 3
 EVAL_EVERY = 20  #: default spacing of the evaluations [episodes per condition]
-#: the budget of a variant's first seed per env, (episodes per condition, evaluation spacing): what the issue's
-#: comparisons were run with (Door's policy needs ~1000 episodes per condition to first open the door)
-BUDGETS = {"gps/Reacher-v0": (300, EVAL_EVERY), "gps/Insertion2D-v0": (300, EVAL_EVERY), "gps/Door-v0": (3000, 40)}
+#: the budget of a variant's first seed, (episodes per condition, evaluation spacing): what the issue's comparisons
+#: were run with, DEFAULT_BUDGET (Reacher, Insertion2D) unless the env has its own (Door's policy needs ~1000
+#: episodes per condition to first open the door)
 DEFAULT_BUDGET = (300, EVAL_EVERY)
+BUDGETS = {"gps/Door-v0": (3000, 40)}
 
 
 def run_path(env_id: str, variant: str, seed: int) -> Path:
@@ -275,11 +276,9 @@ def variant_agent(env_id: str, variant: str, seed: int):
 
 
 def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) -> Path:
-    """Train one variant for ``episodes`` per condition, evaluating the network every ``eval_every`` of them."""
+    """Train one variant for ``episodes`` per condition, evaluating the network every ``eval_every`` of them (``main``
+    skips a seed whose CSV is there already, before choosing its budget)."""
     path = run_path(env_id, variant, seed)
-    if path.exists():
-        print(f"skip {path.relative_to(ROOT)} (done)")
-        return path
     th.set_num_threads(1)
     agent, env_kwargs, source = variant_agent(env_id, variant, seed)
 

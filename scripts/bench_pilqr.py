@@ -236,6 +236,11 @@ def tagged_groups(env_id: str) -> list[str]:
     return sorted(n for n in names if n not in AGENTS and any(n.startswith(f"{a}_") for a in AGENTS))
 
 
+def tags_of(env_id: str, agent: str) -> list[str]:
+    """The tags ``<tag>`` of the env's runs named ``<agent>_<tag>``, in name order."""
+    return [n[len(agent) + 1:] for n in tagged_groups(env_id) if n.startswith(f"{agent}_")]
+
+
 def tagged_runs_table(env_ids: list[str]) -> list[str]:
     """Lines of a table of the runs outside the comparison (other budgets or env kwargs: see the Reading)."""
     rows = []
@@ -278,11 +283,10 @@ def plug_rollout_rows() -> list[str]:
              f"| {'**met**' if met else '**not met**'}: {mean_std(rollout['pilqr'])} (per seed "
              f"{per_seed(rollout['pilqr'])}; {measure['pilqr']}) | {mean_std(rollout['lqr_flm'])} (per seed "
              f"{per_seed(rollout['lqr_flm'])}; {measure['lqr_flm']}) |"]
-    for name in (n for n in tagged_groups(PLUG) if n.startswith("pilqr_")):
-        fresh = final_rollout_success(PLUG, name)
+    for tag in tags_of(PLUG, "pilqr"):
+        fresh = final_rollout_success(PLUG, f"pilqr_{tag}")
         if fresh is None:
             continue
-        tag = name[len("pilqr_"):]
         beside = final_rollout_success(PLUG, f"lqr_flm_{tag}")
         at_100 = int(np.sum(fresh == 1.0))
         lines.append(f"| `{tag}` runs: {mean_std(fresh)} (per seed {per_seed(fresh)}; "
@@ -340,7 +344,7 @@ def report(env_ids: list[str]) -> None:
                     ax.axhline(target, color="gray", lw=0.8, ls="--")
         targets.append((env_id, finals, reach, ratio, target))
         # the same targets on a changed task, where all three agents were run on it under one tag
-        for tag in sorted(n[len("pi2_"):] for n in tagged_groups(env_id) if n.startswith("pi2_")):
+        for tag in tags_of(env_id, "pi2"):
             tag_runs = {a: load_runs(env_id, f"{a}_{tag}") for a in AGENTS}
             if all(tag_runs.values()):
                 targets.append((f"{env_id} (`{tag}` runs)", *cost_targets(tag_runs)))
