@@ -23,8 +23,9 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from bench_pilqr import OUT, final_rollouts
+from bench_pilqr import final_rollouts
 from common import env_folder_name, iteration_steps, make_agent
+from pilqr_runs import OUT
 
 import envs  # noqa: F401  (registers gps/*)
 

@@ -1,4 +1,4 @@
-"""scripts/bench_pilqr.py: the final controllers' noisy rollouts and how the report reads them."""
+"""scripts/bench_pilqr.py, pilqr_runs.py and pilqr_report.py: the final rollouts and how the report reads runs."""
 
 from __future__ import annotations
 
@@ -17,6 +17,8 @@ from gps_agents.evaluation import evaluate_conditions
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
 import bench_pilqr
+import pilqr_report
+import pilqr_runs
 
 ENV = "gps/DoubleIntegrator-v0"
 
@@ -36,11 +38,11 @@ def test_final_rollouts_are_seeded_and_count_every_condition(agent):
     first = bench_pilqr.final_rollouts(agent, seed=3)
     again = bench_pilqr.final_rollouts(agent, seed=3)
     assert first == again
-    assert first["rollouts_per_condition"] == bench_pilqr.FINAL_ROLLOUTS
+    assert first["rollouts_per_condition"] == pilqr_runs.FINAL_ROLLOUTS
     rates = np.array(first["per_condition_success"])
     assert rates.shape == (agent.task.num_conditions,)
     # each rate is a count over FINAL_ROLLOUTS episodes, and the overall rate is their mean
-    assert np.allclose(rates * bench_pilqr.FINAL_ROLLOUTS, np.round(rates * bench_pilqr.FINAL_ROLLOUTS))
+    assert np.allclose(rates * pilqr_runs.FINAL_ROLLOUTS, np.round(rates * pilqr_runs.FINAL_ROLLOUTS))
     assert first["rollout_success"] == pytest.approx(rates.mean())
 
 
@@ -67,39 +69,39 @@ def test_final_rollouts_add_the_controllers_noise_as_training_draws_it(agent):
 
 
 def test_report_reads_final_rollouts_only_when_every_seed_has_them(tmp_path, monkeypatch):
-    monkeypatch.setattr(bench_pilqr, "OUT", tmp_path)
+    monkeypatch.setattr(pilqr_runs, "OUT", tmp_path)
     folder = tmp_path / ENV.replace("/", "-")
     folder.mkdir()
     for seed in (0, 1):
         (folder / f"pilqr_seed{seed}.csv").write_text("iteration\n1\n")
-    bench_pilqr.final_path(ENV, "pilqr", 0).write_text(json.dumps({"rollout_success": 0.5}))
-    assert bench_pilqr.final_rollout_success(ENV, "pilqr") is None
-    bench_pilqr.final_path(ENV, "pilqr", 1).write_text(json.dumps({"rollout_success": 1.0}))
-    assert bench_pilqr.final_rollout_success(ENV, "pilqr").tolist() == [0.5, 1.0]
-    assert bench_pilqr.final_rollout_success(ENV, "lqr_flm") is None
+    pilqr_runs.final_path(ENV, "pilqr", 0).write_text(json.dumps({"rollout_success": 0.5}))
+    assert pilqr_runs.final_rollout_success(ENV, "pilqr") is None
+    pilqr_runs.final_path(ENV, "pilqr", 1).write_text(json.dumps({"rollout_success": 1.0}))
+    assert pilqr_runs.final_rollout_success(ENV, "pilqr").tolist() == [0.5, 1.0]
+    assert pilqr_runs.final_rollout_success(ENV, "lqr_flm") is None
 
 
 def test_tagged_runs_stay_out_of_the_comparison_and_get_their_own_table(tmp_path, monkeypatch):
-    monkeypatch.setattr(bench_pilqr, "OUT", tmp_path)
+    monkeypatch.setattr(pilqr_runs, "OUT", tmp_path)
     rows = "iteration,episodes_per_condition,cost,success\n1,10,-1.0,0.5\n2,20,-2.0,1.0\n"
     for seed in (0, 1):
-        bench_pilqr.run_path(ENV, "pilqr", seed).parent.mkdir(parents=True, exist_ok=True)
-        bench_pilqr.run_path(ENV, "pilqr", seed).write_text(rows)
-        bench_pilqr.run_path(ENV, "pilqr", seed, tag="chamfer1mm").write_text(rows)
-        bench_pilqr.final_path(ENV, "pilqr", seed, tag="chamfer1mm").write_text(
+        pilqr_runs.run_path(ENV, "pilqr", seed).parent.mkdir(parents=True, exist_ok=True)
+        pilqr_runs.run_path(ENV, "pilqr", seed).write_text(rows)
+        pilqr_runs.run_path(ENV, "pilqr", seed, tag="chamfer1mm").write_text(rows)
+        pilqr_runs.final_path(ENV, "pilqr", seed, tag="chamfer1mm").write_text(
             json.dumps({"rollout_success": 0.25 * (seed + 1)}))
-    assert bench_pilqr.run_path(ENV, "pilqr", 0, tag="chamfer1mm").name == "pilqr_chamfer1mm_seed0.csv"
-    assert len(bench_pilqr.load_runs(ENV, "pilqr")) == 2  # the tagged runs are not the agent's
-    assert bench_pilqr.final_rollout_success(ENV, "pilqr") is None
-    assert bench_pilqr.tagged_groups(ENV) == ["pilqr_chamfer1mm"]
-    table = bench_pilqr.tagged_runs_table([ENV])
+    assert pilqr_runs.run_path(ENV, "pilqr", 0, tag="chamfer1mm").name == "pilqr_chamfer1mm_seed0.csv"
+    assert len(pilqr_runs.load_runs(ENV, "pilqr")) == 2  # the tagged runs are not the agent's
+    assert pilqr_runs.final_rollout_success(ENV, "pilqr") is None
+    assert pilqr_report.tagged_groups(ENV) == ["pilqr_chamfer1mm"]
+    table = pilqr_report.tagged_runs_table([ENV])
     assert len(table) == 6 and table[-1].startswith(f"| {ENV} | pilqr_chamfer1mm | 2 | 20 |")
     assert "(0.25, 0.50)" in table[-1]
 
 
 def test_a_changed_run_needs_a_good_tag(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(bench_pilqr, "OUT", tmp_path)  # were the checks to fail, nothing lands in results/
-    monkeypatch.setattr(bench_pilqr, "ROOT", tmp_path)
+    monkeypatch.setattr(pilqr_runs, "OUT", tmp_path)  # were the checks to fail, nothing lands in results/
+    monkeypatch.setattr(pilqr_runs, "ROOT", tmp_path)
     for argv, message in ((["--env-kwargs", "chamfer:0.001"], "give the runs a --tag"),
                           (["--iterations", "3"], "give the runs a --tag"),
                           (["-params", "max_step_mult:1.0"], "give the runs a --tag"),
@@ -114,43 +116,43 @@ def test_a_changed_run_needs_a_good_tag(tmp_path, monkeypatch, capsys):
 
 
 def test_runs_are_found_by_their_exact_name(tmp_path, monkeypatch):
-    monkeypatch.setattr(bench_pilqr, "OUT", tmp_path)
+    monkeypatch.setattr(pilqr_runs, "OUT", tmp_path)
     folder = tmp_path / ENV.replace("/", "-")
     folder.mkdir()
     for name in ("pilqr_seed0", "pilqr_seed10", "pilqr_seed2", "pilqr_it160_seed0", "pilqr_seed1_margin"):
         (folder / f"{name}.csv").write_text("iteration\n1\n")
-    assert [k for k, _ in bench_pilqr.run_files(ENV, "pilqr")] == [0, 2, 10]  # by seed, not the tagged ones
-    assert bench_pilqr.tagged_groups(ENV) == ["pilqr_it160"]
+    assert [k for k, _ in pilqr_runs.run_files(ENV, "pilqr")] == [0, 2, 10]  # by seed, not the tagged ones
+    assert pilqr_report.tagged_groups(ENV) == ["pilqr_it160"]
 
 
 def test_params_reach_the_agent_and_the_runs_record(tmp_path, monkeypatch):
-    monkeypatch.setattr(bench_pilqr, "OUT", tmp_path)
-    monkeypatch.setattr(bench_pilqr, "ROOT", tmp_path)
+    monkeypatch.setattr(pilqr_runs, "OUT", tmp_path)
+    monkeypatch.setattr(pilqr_runs, "ROOT", tmp_path)
     path = bench_pilqr.run(ENV, "lqr_flm", 0, tag="n4", iterations=1, params={"num_samples": 4})
     with open(path) as fh:
         row = next(csv.DictReader(fh))
     conditions = gym.make(ENV).unwrapped.num_conditions
     assert int(row["env_steps"]) == conditions * 4 * gym.make(ENV).unwrapped.horizon  # 4 samples, not the entry's
-    final = json.loads(bench_pilqr.final_path(ENV, "lqr_flm", 0, tag="n4").read_text())
+    final = json.loads(pilqr_runs.final_path(ENV, "lqr_flm", 0, tag="n4").read_text())
     assert final["params"] == {"num_samples": 4} and final["iterations"] == 1
 
 
 def test_cost_targets_of_tagged_runs(tmp_path, monkeypatch):
     """The two cost targets read the runs named for a tag: PI2's mean final cost, the episodes each agent's mean cost
     curve takes to reach it, and PI2's episodes over PILQR's."""
-    monkeypatch.setattr(bench_pilqr, "OUT", tmp_path)
-    monkeypatch.setattr(bench_pilqr, "FINAL_WINDOW", 5)
+    monkeypatch.setattr(pilqr_runs, "OUT", tmp_path)
+    monkeypatch.setattr(pilqr_report, "FINAL_WINDOW", 5)
     costs = {"pi2": [-i for i in range(1, 11)],  # final (last 5) -8, reached at the 8th row
              "pilqr": [-1] + [-10] * 9,  # reaches -8 at the 2nd row
              "lqr_flm": [-3] * 10}  # never
     for agent, values in costs.items():
         rows = "iteration,episodes_per_condition,cost,success\n" + "".join(
             f"{i + 1},{10 * (i + 1)},{v},0\n" for i, v in enumerate(values))
-        path = bench_pilqr.run_path(ENV, agent, 0, tag="t1")
+        path = pilqr_runs.run_path(ENV, agent, 0, tag="t1")
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(rows)
-    finals, reach, ratio, target = bench_pilqr.cost_targets({a: bench_pilqr.load_runs(ENV, f"{a}_t1")
-                                                           for a in bench_pilqr.AGENTS})
+    finals, reach, ratio, target = pilqr_report.cost_targets({a: pilqr_runs.load_runs(ENV, f"{a}_t1")
+                                                           for a in pilqr_runs.AGENTS})
     assert target == -8.0 and reach == {"lqr_flm": np.inf, "pilqr": 20.0, "pi2": 80.0} and ratio == 4.0
     assert finals["pilqr"].tolist() == [-10.0] and finals["lqr_flm"].tolist() == [-3.0]
 
@@ -158,25 +160,25 @@ def test_cost_targets_of_tagged_runs(tmp_path, monkeypatch):
 def test_report_scores_a_tag_run_with_all_three_agents_and_lists_tagged_plug_rollouts(tmp_path, monkeypatch):
     """The report's own loop: a tag run with all three agents gets a Targets row; a tag run of PILQR alone does not,
     but its fresh rollouts are listed under the Plug target's row, which is judged on the entry runs only."""
-    monkeypatch.setattr(bench_pilqr, "OUT", tmp_path / "runs")
-    monkeypatch.setattr(bench_pilqr, "ROOT", tmp_path)
+    monkeypatch.setattr(pilqr_runs, "OUT", tmp_path / "runs")
+    monkeypatch.setattr(pilqr_runs, "ROOT", tmp_path)
     (tmp_path / "results").mkdir()
-    plug = bench_pilqr.PLUG
+    plug = pilqr_runs.PLUG
 
     def write(agent, tag, costs, rollout=None):
-        path = bench_pilqr.run_path(plug, agent, 0, tag)
+        path = pilqr_runs.run_path(plug, agent, 0, tag)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text("iteration,episodes_per_condition,cost,success,sample_success\n" + "".join(
             f"{i + 1},{10 * (i + 1)},{c},1.0,1.0\n" for i, c in enumerate(costs)))
         if rollout is not None:
-            bench_pilqr.final_path(plug, agent, 0, tag).write_text(json.dumps({"rollout_success": rollout}))
+            pilqr_runs.final_path(plug, agent, 0, tag).write_text(json.dumps({"rollout_success": rollout}))
 
     for tag in (None, "t1"):
         write("pi2", tag, [-1, -2, -3, -4, -5])
         write("pilqr", tag, [-6] * 5, rollout=1.0 if tag else 0.9)
         write("lqr_flm", tag, [-2] * 5, rollout=0.5)
     write("pilqr", "t2", [-6] * 5, rollout=0.8)  # PILQR only: no cost targets for t2
-    bench_pilqr.report([plug])
+    pilqr_report.report([plug])
     text = (tmp_path / "results" / "pilqr.md").read_text()
     targets = [line for line in text.splitlines() if line.startswith(f"| {plug}") and "**" in line]
     assert [line.split(" | ")[0] for line in targets] == [f"| {plug}", f"| {plug} (`t1` runs)"]
