@@ -47,7 +47,7 @@ import envs  # noqa: F401  (registers gps/*)
 from gps_agents.evaluation import evaluate_conditions
 
 FIELDS = ["iteration", "env_steps", "episodes_per_condition", "cost", "success", "per_condition_success",
-          "sample_cost", "sample_success", "sample_s", "update_s", "residual_ratio", "kl", "step_mult"]
+          "sample_cost", "sample_success", "sample_s", "update_s", "residual_ratio", "kl", "step_mult", "cov_trace"]
 
 
 def final_rollouts(agent, seed: int, noise_scale: float = 1.0) -> dict:
@@ -80,6 +80,12 @@ def final_rollouts(agent, seed: int, noise_scale: float = 1.0) -> dict:
             "cost_mean": float(samples.total_cost().mean())}
 
 
+def mean_cov_trace(agent) -> float:
+    """The controllers' exploration, mean over conditions and steps of tr Σ_t (how far training is from
+    convergence: the noisy rollouts' misses shrink with it)."""
+    return float(np.trace(agent.controllers.cov, axis1=-2, axis2=-1).mean())
+
+
 def run(env_id: str, agent_name: str, seed: int, env_overrides: dict | None = None, tag: str | None = None,
         iterations: int | None = None, params: dict | None = None) -> Path:
     """Train one agent on its YAML budget (or ``iterations``), evaluating the noise-free controllers after every
@@ -108,6 +114,7 @@ def run(env_id: str, agent_name: str, seed: int, env_overrides: dict | None = No
             "sample_cost": float(samples.total_cost().mean()), "sample_success": float(np.nanmean(samples.success)),
             "sample_s": v.get("time/sample_s"), "update_s": v.get("time/update_s"),
             "residual_ratio": v.get("train/residual_ratio"), "kl": v.get("train/kl"), "step_mult": v.get("train/step_mult"),
+            "cov_trace": mean_cov_trace(agent),
         })
         r = rows[-1]
         print(f"  it {it:3d}: cost {r['cost']:9.3f} success {r['success']:.2f} sample success {r['sample_success']:.2f} "

@@ -22,8 +22,7 @@ import tempfile
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
-from bench_pilqr import final_rollouts
+from bench_pilqr import final_rollouts, mean_cov_trace
 from common import env_folder_name, iteration_steps, make_agent
 from pilqr_runs import OUT
 
@@ -61,7 +60,7 @@ def main(argv=None) -> int:
             agent.learn(per_iteration, reset_num_timesteps=False, log_interval=0)
             if (it - iterations) % args.check_every == 0:
                 r = rollouts_of_copy(agent, args.seed, 1.0, Path(tmp))
-                r.update(iteration=it, cov_trace=float(np.trace(agent.controllers.cov, axis1=-2, axis2=-1).mean()))
+                r.update(iteration=it, cov_trace=mean_cov_trace(agent))
                 result["training_on"].append(r)
                 print(f"iteration {it}: mean trace Σ {r['cov_trace']:.2e}, success {r['rollout_success']:.2f} "
                       f"{r['per_condition_success']}", flush=True)

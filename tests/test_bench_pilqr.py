@@ -133,6 +133,7 @@ def test_params_reach_the_agent_and_the_runs_record(tmp_path, monkeypatch):
         row = next(csv.DictReader(fh))
     conditions = gym.make(ENV).unwrapped.num_conditions
     assert int(row["env_steps"]) == conditions * 4 * gym.make(ENV).unwrapped.horizon  # 4 samples, not the entry's
+    assert 0 < float(row["cov_trace"]) < np.inf  # the controllers' exploration after the iteration
     final = json.loads(pilqr_runs.final_path(ENV, "lqr_flm", 0, tag="n4").read_text())
     assert final["params"] == {"num_samples": 4} and final["iterations"] == 1
 
