@@ -7,7 +7,7 @@
 Each agent runs with its hyperparameters from ``scripts/hyperparams/<agent>.yml`` (the env's entry; its
 ``n_timesteps`` is the budget), as ``scripts/train.py`` would. After every iteration the noise-free
 controllers of all training conditions are evaluated on the env (one episode each, not counted as
-training): *cost* below is their mean episode cost, *success* the share of conditions that succeed.
+training): *cost* in the report is their mean episode cost, *success* the share of conditions that succeed.
 *sample success* is the share of that iteration's exploration rollouts that succeed. One CSV per
 (env, agent, seed) under ``results/pilqr/``; finished runs are skipped, so an interrupted benchmark resumes.
 At the end of a run the final controllers are also rolled out ``FINAL_ROLLOUTS`` times from each training
@@ -41,7 +41,7 @@ import numpy as np
 import pilqr_runs as store
 from common import ScriptError, StoreDict, add_env_kwargs_arg, check_hyperparams, iteration_steps, make_agent
 from pilqr_report import report
-from pilqr_runs import AGENTS, FINAL_ROLLOUTS, TAG, envs_on_disk, final_path, run_path
+from pilqr_runs import AGENTS, TAG, envs_on_disk, final_path, run_path
 
 import envs  # noqa: F401  (registers gps/*)
 from gps_agents.evaluation import evaluate_conditions
@@ -64,7 +64,7 @@ def final_rollouts(agent, seed: int, noise_scale: float = 1.0) -> dict:
 
     task, h = agent.task, agent.hyper
     rng = np.random.default_rng(seed)
-    shape = (task.num_conditions, FINAL_ROLLOUTS, task.horizon, task.action_dim)
+    shape = (task.num_conditions, store.FINAL_ROLLOUTS, task.horizon, task.action_dim)
 
     def draw(size):
         return noise_scale * exploration_noise(rng, size, h["smooth_noise"], h["smooth_noise_var"])
@@ -75,7 +75,7 @@ def final_rollouts(agent, seed: int, noise_scale: float = 1.0) -> dict:
     samples = collect_samples(agent, linear_gaussian_actions(agent.controllers), noise, callback,
                               redraw=lambda _m: draw(shape[2:]))
     per_condition = np.nanmean(samples.success, axis=1)
-    return {"rollouts_per_condition": FINAL_ROLLOUTS, "smooth_noise": bool(h["smooth_noise"]),
+    return {"rollouts_per_condition": store.FINAL_ROLLOUTS, "smooth_noise": bool(h["smooth_noise"]),
             "rollout_success": float(per_condition.mean()), "per_condition_success": per_condition.tolist(),
             "cost_mean": float(samples.total_cost().mean())}
 
@@ -121,7 +121,7 @@ def run(env_id: str, agent_name: str, seed: int, env_overrides: dict | None = No
               f"update {r['update_s']:.2f}s sample {r['sample_s']:.2f}s", flush=True)
     path.parent.mkdir(parents=True, exist_ok=True)
     rollouts = final_rollouts(agent, seed)
-    print(f"  final controllers, {FINAL_ROLLOUTS} noisy rollouts per condition: success "
+    print(f"  final controllers, {store.FINAL_ROLLOUTS} noisy rollouts per condition: success "
           f"{rollouts['rollout_success']:.3f} {rollouts['per_condition_success']}", flush=True)
     # what the run was, for a tag reused by mistake
     rollouts.update(env_kwargs=env_kwargs, iterations=iterations, params=params or {})

@@ -6,7 +6,7 @@ Mean ± std over seeds:
 * episodes to PI2's final cost: on the seed-mean curve, the first iteration whose cost is at or below the mean of
   PI2's final costs (episodes per condition), for PILQR and for PI2 itself; their ratio;
 * the Plug target: PILQR's final rollout success on ``gps/Plug-v0`` as registered, LQR-FLM's beside it, and below
-  them every tagged PILQR run set (not judged).
+  them every tagged PILQR run set with fresh rollouts on every seed (not judged).
 
 A hand-written section from a line starting with ``## Reading`` to the end of the file survives.
 """
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pilqr_runs as store
 from common import mean_std, write_report
-from pilqr_runs import AGENTS, FINAL_ROLLOUTS, PLUG, final_rollout_success, load_runs, named_runs
+from pilqr_runs import AGENTS, PLUG, final_rollout_success, load_runs, named_runs
 
 FINAL_WINDOW = 3  #: iterations averaged into a run's final value
 
@@ -101,7 +101,7 @@ def plug_rollout_rows() -> list[str]:
     for a in ("pilqr", "lqr_flm"):
         fresh = final_rollout_success(PLUG, a)
         rollout[a] = fresh if fresh is not None else curve(load_runs(PLUG, a), "sample_success")[1][:, -1]
-        measure[a] = (f"final controllers, {FINAL_ROLLOUTS} noisy rollouts per condition" if fresh is not None
+        measure[a] = (f"final controllers, {store.FINAL_ROLLOUTS} noisy rollouts per condition" if fresh is not None
                       else "last iteration's rollouts")
     met = bool(np.all(rollout["pilqr"] == 1.0))
     lines = ["", "| Plug: PILQR's rollout success at convergence is 100 % | LQR-FLM beside it |", "|---|---|",
@@ -137,7 +137,7 @@ def report(env_ids: list[str]) -> None:
              "Hyperparameters: `scripts/hyperparams/{lqr_flm,pilqr,pi2}.yml` (each env's entry). *cost*: the noise-free "
              "controllers' mean episode cost over the training conditions; *success*: share of training conditions "
              "whose noise-free controller succeeds; *rollout success*: share of the last iteration's exploration "
-             f"rollouts that succeed; *final rollout success*: share of {FINAL_ROLLOUTS} fresh noisy rollouts per "
+             f"rollouts that succeed; *final rollout success*: share of {store.FINAL_ROLLOUTS} fresh noisy rollouts per "
              "condition of the final controllers that succeed (– for runs made before it was measured). "
              "Mean ± std over seeds.", "",
              "| env | agent | seeds | episodes/cond | final cost | final success | rollout success (last it.) | "
@@ -173,9 +173,14 @@ def report(env_ids: list[str]) -> None:
             tag_runs = {a: load_runs(env_id, f"{a}_{tag}") for a in AGENTS}
             if all(tag_runs.values()):
                 targets.append((f"{env_id} (`{tag}` runs)", *cost_targets(tag_runs)))
-    axes[0, 0].legend()
+    if present:  # no curves, no legend
+        axes[0, 0].legend()
     fig.tight_layout()
     fig.savefig(store.ROOT / "results" / "pilqr.png", dpi=110)
+    missing = {e: [a for a in AGENTS if not load_runs(e, a)] for e in env_ids if e not in present}
+    if missing:  # said, not dropped silently: an env whose entry runs were renamed away has no targets either
+        lines += ["", "Not compared, for want of entry runs (`<agent>_seed<k>.csv`): " + "; ".join(
+            f"{e} (none of {', '.join(agents)})" for e, agents in missing.items()) + "."]
     lines += ["", "## Targets", "", "| env | PILQR final cost ≤ LQR-FLM's | PILQR reaches PI2's final cost with ≥ 5× fewer "
               "episodes |", "|---|---|---|"]
     for env_id, finals, reach, ratio, target in targets:

@@ -1,9 +1,10 @@
-"""How much noise PILQR's converged Plug controllers take, and what training on does to them.
+"""How much noise PILQR's 80-iteration Plug controllers take (before the convergence phase), and what training on does.
 
     python scripts/plug_margin.py --seed 1        # results/pilqr/gps-Plug-v0/pilqr_seed1_margin.json
 
-Trains PILQR on ``gps/Plug-v0`` with its ``scripts/hyperparams/pilqr.yml`` entry (80 iterations), exactly as
-``scripts/bench_pilqr.py`` does, so the run is that benchmark's run of the same seed. It then measures two things.
+Trains PILQR on ``gps/Plug-v0`` with its ``scripts/hyperparams/pilqr.yml`` entry for 80 iterations without the
+convergence phase (``converge_after=None``), exactly as ``scripts/bench_pilqr.py`` did before the entry took the phase
+on, so the run is that benchmark's ``it80`` run of the same seed. It then measures two things.
 
 * **Noise margin.** It redraws the final rollouts (:func:`bench_pilqr.final_rollouts`, 25 per training condition,
   the run's seed) with the exploration noise scaled by each ``--scales`` factor. Scale 1 is the benchmark's *final
@@ -29,6 +30,7 @@ from pilqr_runs import OUT
 import envs  # noqa: F401  (registers gps/*)
 
 ENV_ID = "gps/Plug-v0"
+MARGIN_ITERATIONS = 80  #: the budget the diagnosis is of
 
 
 def rollouts_of_copy(agent, seed: int, noise_scale: float, workdir: Path) -> dict:
@@ -42,10 +44,13 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--scales", nargs="+", type=float, default=[0.0, 0.1, 0.3, 1.0, 3.0])
-    parser.add_argument("--extend", type=int, default=80, help="iterations trained on after the budget")
+    parser.add_argument("--extend", type=int, default=80, help="iterations trained on after the 80")
     parser.add_argument("--check-every", type=int, default=20)
     args = parser.parse_args(argv)
-    agent, iterations, _, _ = make_agent(ENV_ID, "pilqr", args.seed)
+    # the diagnosis is of the 80-iteration entry without the convergence phase (the runs tagged it80), the run the
+    # Reading's noise-margin table measured; the entry now goes on with the phase to 160
+    agent, _, _, _ = make_agent(ENV_ID, "pilqr", args.seed, {"converge_after": None})
+    iterations = MARGIN_ITERATIONS
     per_iteration = iteration_steps(agent)
     for _ in range(iterations):  # as bench_pilqr.run: one learn call per iteration
         agent.learn(per_iteration, reset_num_timesteps=False, log_interval=0)

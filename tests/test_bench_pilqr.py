@@ -81,6 +81,15 @@ def test_report_reads_final_rollouts_only_when_every_seed_has_them(tmp_path, mon
     assert pilqr_runs.final_rollout_success(ENV, "lqr_flm") is None
 
 
+def test_cov_trace_is_the_mean_over_conditions_and_steps_of_the_covariance_traces():
+    from types import SimpleNamespace
+
+    cov = np.zeros((2, 3, 2, 2))  # 2 conditions, 3 steps, dU 2
+    cov[..., 0, 0], cov[..., 1, 1], cov[..., 0, 1] = 1.0, np.arange(6.0).reshape(2, 3), 7.0  # off-diagonal ignored
+    agent = SimpleNamespace(controllers=SimpleNamespace(cov=cov))
+    assert bench_pilqr.mean_cov_trace(agent) == pytest.approx(1.0 + 2.5)
+
+
 def test_tagged_runs_stay_out_of_the_comparison_and_get_their_own_table(tmp_path, monkeypatch):
     monkeypatch.setattr(pilqr_runs, "OUT", tmp_path)
     rows = "iteration,episodes_per_condition,cost,success\n1,10,-1.0,0.5\n2,20,-2.0,1.0\n"
@@ -186,3 +195,20 @@ def test_report_scores_a_tag_run_with_all_three_agents_and_lists_tagged_plug_rol
     assert "**not met**: 0.9 ± 0 (per seed 0.90;" in text  # the entry runs are judged
     assert "| `t1` runs: 1 ± 0 (per seed 1.00; 1 of 1 seeds at 100 %) | 0.5 ± 0 (per seed 0.50) |" in text
     assert "| `t2` runs: 0.8 ± 0 (per seed 0.80; 0 of 1 seeds at 100 %) | – |" in text
+
+
+def test_report_says_which_envs_lack_entry_runs_instead_of_dropping_them(tmp_path, monkeypatch):
+    """An env whose runs are all tagged (or whose entry runs of one agent are missing) is named as not compared, and
+    the Plug target is not judged on tagged runs."""
+    monkeypatch.setattr(pilqr_runs, "OUT", tmp_path / "runs")
+    monkeypatch.setattr(pilqr_runs, "ROOT", tmp_path)
+    (tmp_path / "results").mkdir()
+    path = pilqr_runs.run_path(pilqr_runs.PLUG, "pilqr", 0, "t1")
+    path.parent.mkdir(parents=True)
+    path.write_text("iteration,episodes_per_condition,cost,success\n1,10,-1.0,1.0\n")
+    pilqr_runs.final_path(pilqr_runs.PLUG, "pilqr", 0, "t1").write_text(json.dumps({"rollout_success": 1.0}))
+    pilqr_report.report([pilqr_runs.PLUG])
+    text = (tmp_path / "results" / "pilqr.md").read_text()
+    assert f"Not compared, for want of entry runs (`<agent>_seed<k>.csv`): {pilqr_runs.PLUG} (none of lqr_flm, " \
+           "pilqr, pi2)." in text
+    assert "**met**" not in text and "| gps/Plug-v0 | pilqr_t1 | 1 |" in text
