@@ -37,20 +37,24 @@ gps/DoubleIntegrator-v0:
   n_timesteps: 80000
   num_samples: 10
 
-# Run to convergence (80 iterations): the Plug target is the success rate *at convergence*. At 20 iterations the
-# exploration covariance is still falling ~12 % per iteration and the rollouts' success still rising (0.76-0.90).
-# At 160 iterations (results/pilqr/gps-Plug-v0/pilqr_it160_*) the final noisy rollouts give 0.964 +- 0.034 over the
-# 5 seeds (0.91, 1.00, 0.98, 0.94, 0.99) against 0.94 +- 0.055 at 80: not 100 % either (results/pilqr.md, Reading).
-# At 240 iterations (--tag it240 --iterations 240, seeds 0 and 2): 0.96 and 0.98, still not 100 %.
-# With the multiplier capped at 1 after 80 iterations (-params converge_after:80, 120 iterations): 0.994 +- 0.012,
-# 4 of 5 seeds at 100 %; capped at 0.2 (converge_max_step_mult:0.2): 1.00 on seeds 0-5 but 0.96 on fresh seed 6,
-# so not adopted (results/pilqr.md, Reading).
-# With the holes chamfered 1 mm (scripts/bench_pilqr.py --env-kwargs chamfer:0.001 --tag chamfer1mm): 0.976 +- 0.027
-# at 80 iterations and 0.976 +- 0.039 at 160 (2 and 3 of 5 seeds at 100 %). With the reference design's socket and an
-# insertion path (--env-kwargs clearance:0.0004 chamfer:0.001 insertion_steps:20 --tag socket04): 0.974 +- 0.052 (4 of 5).
+# Run to convergence: the Plug target is the success rate *at convergence*. For 80 iterations the entry is the
+# original's PILQR; its residual rule keeps the LQR steps large (80-235 nats at iteration 80), so the controllers never
+# settle and their noisy rollouts keep failing now and then: 0.94 +- 0.055 at 80 iterations, 0.964 +- 0.034 at 160
+# and 0.96, 0.98 at 240 without a phase (results/pilqr.md, Reading). After iteration 80 the convergence phase
+# (converge_after, an option the original does not have) caps the step multiplier at 1, so each step is bounded by the
+# kl_step schedule itself (11-30 nats per iteration) and the exploration covariance shrinks (tr to ~5 % by 160); the
+# noise-free controllers succeed in all 4 conditions at 78-80 of the 80 phase iterations. At 160 iterations all 25
+# noisy rollouts per condition insert on seeds 0-4 and on seeds 5-7, new to this setting (--tag converge80_it160; at
+# 120 iterations 4 of 5 seeds; capped at 0.2, 6 of 7).
+# To rebuild the entry as it was before: --iterations 80 -params converge_after:null (the runs tagged it80).
+# With the holes chamfered 1 mm (--env-kwargs chamfer:0.001 --tag chamfer1mm) or the reference design's socket
+# (--env-kwargs clearance:0.0004 chamfer:0.001 insertion_steps:20 --tag socket04), without a phase: 0.976 +- 0.027 and
+# 0.974 +- 0.052 at 80 iterations.
 gps/Plug-v0:
   <<: *pilqr-defaults
-  n_timesteps: 640000         # 80 iterations
+  n_timesteps: 1280000        # 160 iterations: 80 as the original, then 80 in the convergence phase
+  converge_after: 80
+  converge_max_step_mult: 1.0
 
 gps/Pusher-v0:
   <<: *pilqr-defaults
