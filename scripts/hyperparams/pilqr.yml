@@ -38,11 +38,11 @@ gps/DoubleIntegrator-v0:
   num_samples: 10
 
 # Run to convergence: the Plug target is the success rate *at convergence*. For 80 iterations the entry is the
-# original's PILQR; its residual rule keeps the LQR steps large (80-235 nats at iteration 80), so the controllers never
+# original's PILQR; its residual rule keeps the LQR steps large (104-235 nats at iteration 80), so the controllers never
 # settle and their noisy rollouts keep failing now and then: 0.94 +- 0.055 at 80 iterations, 0.964 +- 0.034 at 160
 # and 0.96, 0.98 at 240 without a phase (results/pilqr.md, Reading). After iteration 80 the convergence phase
 # (converge_after, an option the original does not have) caps the step multiplier at 1, so each step is bounded by the
-# kl_step schedule itself (11-30 nats per iteration) and the exploration covariance shrinks (tr to ~5 % by 160); the
+# kl_step schedule itself (11-30 nats per iteration) and the exploration covariance shrinks (tr to 4-16 % by 160); the
 # noise-free controllers succeed in all 4 conditions at 78-80 of the 80 phase iterations. At 160 iterations all 25
 # noisy rollouts per condition insert on seeds 0-4 and on seeds 5-7, new to this setting (--tag converge80_it160; at
 # 120 iterations 4 of 5 seeds; capped at 0.2, 6 of 7).
