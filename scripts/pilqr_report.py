@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pilqr_runs as store
 from common import mean_std, write_report
-from pilqr_runs import AGENTS, PLUG, final_rollout_success, load_runs, named_runs
+from pilqr_runs import AGENTS, PLUG, final_rollout_success, load_runs, named_runs, run_files
 
 FINAL_WINDOW = 3  #: iterations averaged into a run's final value
 
@@ -130,7 +130,9 @@ def report(env_ids: list[str]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    present = [e for e in env_ids if all(load_runs(e, a) for a in AGENTS)]
+    # an env is compared when every agent has entry runs; the others are named below, not dropped silently
+    missing = {e: [a for a in AGENTS if not run_files(e, a)] for e in env_ids}
+    present = [e for e in env_ids if not missing[e]]
     lines = ["# PILQR vs LQR-FLM vs PI2", "", "Made by `scripts/bench_pilqr.py` (see its docstring for the method):", "",
              "```", ".venv/bin/python scripts/bench_pilqr.py --env " + " ".join(present) + " --seeds 0 1 2 3 4",
              ".venv/bin/python scripts/bench_pilqr.py --report", "```", "",
@@ -177,10 +179,9 @@ def report(env_ids: list[str]) -> None:
         axes[0, 0].legend()
     fig.tight_layout()
     fig.savefig(store.ROOT / "results" / "pilqr.png", dpi=110)
-    missing = {e: [a for a in AGENTS if not load_runs(e, a)] for e in env_ids if e not in present}
-    if missing:  # said, not dropped silently: an env whose entry runs were renamed away has no targets either
+    if len(present) < len(env_ids):  # e.g. an env whose entry runs were renamed away: it has no targets either
         lines += ["", "Not compared, for want of entry runs (`<agent>_seed<k>.csv`): " + "; ".join(
-            f"{e} (none of {', '.join(agents)})" for e, agents in missing.items()) + "."]
+            f"{e} (none of {', '.join(agents)})" for e, agents in missing.items() if agents) + "."]
     lines += ["", "## Targets", "", "| env | PILQR final cost ≤ LQR-FLM's | PILQR reaches PI2's final cost with ≥ 5× fewer "
               "episodes |", "|---|---|---|"]
     for env_id, finals, reach, ratio, target in targets:

@@ -79,7 +79,7 @@ class PILQR(LQRFLM):
     :param converge_after: from this iteration on (counted from 0), cap step_mult_t at ``converge_max_step_mult``
         (default ``None``: never). A convergence phase, which the original does not have: wherever the quadratic
         model explains most of the cost, ``res_percent`` keeps the multiplier near its cap, so the controllers go on
-        moving by 100–200 nats per iteration and never settle, and their noisy rollouts keep failing now and then
+        moving by over 100 nats per iteration and never settle, and their noisy rollouts keep failing now and then
         (Plug: results/pilqr.md).
     :param converge_max_step_mult: the multiplier's cap from ``converge_after`` on (1: the ``kl_step`` schedule itself).
     :param res_ratio_dec: halve step_mult_t where the residual's share of the cost-to-go is above this.
@@ -167,14 +167,14 @@ class PILQR(LQRFLM):
         if num_samples < 2:
             raise ValueError(f"PILQR reweights samples: it needs at least 2 per condition, got {num_samples}.")
         if converge_after is not None:
-            whole_number(converge_after, "converge_after", 0, "an iteration, counted from 0; None: never")
+            converge_after = whole_number(converge_after, "converge_after", 0, "an iteration, counted from 0; None: never")
         if not converge_max_step_mult > 0:
             raise ValueError(f"converge_max_step_mult must be positive, got {converge_max_step_mult}.")
 
         hyper = {
             "kl_step": schedule_value(kl_step), "min_step_mult": schedule_value(min_step_mult),
             "max_step_mult": schedule_value(max_step_mult), "step_rule": step_rule,
-            "converge_after": None if converge_after is None else int(converge_after),
+            "converge_after": converge_after,
             "converge_max_step_mult": float(converge_max_step_mult),
             "res_ratio_dec": float(res_ratio_dec), "res_ratio_inc": float(res_ratio_inc),
             "cons_per_step": bool(cons_per_step), "kl_threshold": float(kl_threshold),

@@ -34,7 +34,7 @@ class StateHistory:
         if self.iterations == 1:
             return X, obs
         pairs = [*self.kept, (np.array(X), np.array(obs))]
-        self.kept = pairs[-(self.iterations - 1):]
+        self.kept = self._newest(pairs)
         return np.concatenate([p[0] for p in pairs], axis=1), np.concatenate([p[1] for p in pairs], axis=1)
 
     def arrays(self, prefix: str = "s_step_history/") -> dict[str, np.ndarray]:
@@ -49,4 +49,8 @@ class StateHistory:
         with a longer one, or with none, is fine)."""
         count = sum(1 for name in arrays if name.startswith(f"{prefix}X"))
         pairs = [(np.asarray(arrays[f"{prefix}X{i}"]), np.asarray(arrays[f"{prefix}obs{i}"])) for i in range(count)]
-        self.kept = pairs[-(self.iterations - 1):] if self.iterations > 1 else []
+        self.kept = self._newest(pairs)
+
+    def _newest(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The last ``iterations − 1`` of ``pairs``: what the next S-step adds to its own (none for 1)."""
+        return pairs[max(0, len(pairs) - (self.iterations - 1)):]
