@@ -19,7 +19,8 @@ condition; left out, a variant runs with the budget of its seeds already on disk
 them, and a new one with the env's (``BUDGETS``: 3000 on Door, 300 elsewhere). Every ``--eval-every``
 episodes per condition the *deterministic network* (``predict``, the mean action) is evaluated on the training
 conditions and on the env's held-out test conditions (Reacher: 300 random targets; blind Insertion2D: the 5 inside
-the training square), one episode each, not counted as training. One CSV per (env, variant, seed) under
+the training square), one episode each, not counted as training; the conditions it fails on are logged with the
+success rates (``train_failed``, ``heldout_failed``). One CSV per (env, variant, seed) under
 ``results/mdgps/<env>/``, rewritten after every evaluation; a finished run is skipped and an unfinished one is rerun
 from the start.
 
@@ -64,7 +65,10 @@ REPORTS = {"gps/Reacher-v0": "mdgps"}
 THRESHOLDS = {"gps/Insertion2D-v0": 0.8, "gps/Door-v0": 0.8}
 FIELDS = ["iteration", "episodes_per_condition", "env_steps", "heldout_success", "heldout_cost", "train_success",
           "train_cost", "sample_success", "policy_kl", "kl", "step_mult", "anchor_fallbacks", "controllers_kept",
-          "wall_s"]  # anchor_fallbacks, controllers_kept: per iteration (absent from older runs)
+          "wall_s", "train_failed", "heldout_failed"]  # anchor_fallbacks, controllers_kept: per iteration;
+#: the conditions the network failed on at an evaluation, space-separated (training indices, test:j's j): which
+#: positions a success rate is missing (these two and the two above are absent from older runs)
+TEXT_FIELDS = ("train_failed", "heldout_failed")
 FINAL_WINDOW = 3
 EVAL_EVERY = 20  #: default spacing of the evaluations [episodes per condition]
 #: the budget of a variant's first seed, (episodes per condition, evaluation spacing): what the issue's comparisons
@@ -138,6 +142,11 @@ def write_rows(path: Path, rows: list[dict]) -> None:
         writer.writerows(rows)
 
 
+def failed(evaluation: dict, labels) -> str:
+    """The labels of the conditions of ``evaluate_conditions``' result whose episodes did not all succeed."""
+    return " ".join(str(label) for label, rate in zip(labels, evaluation["per_condition_success"], strict=True) if rate < 1)
+
+
 def variant_agent(env_id: str, variant: str, seed: int):
     """The agent of one run: the env entry with ``VARIANTS[variant]`` over it (its ``algo`` picks GPS or MDGPS, its
     ``env_kwargs`` update the entry's env kwargs). :return: the agent, its env kwargs and where the entry came from."""
@@ -179,7 +188,9 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
                      "sample_success": float(np.nanmean(agent.last_samples.success)),
                      "policy_kl": v.get("train/policy_kl"), "kl": v.get("train/kl"),
                      "step_mult": v.get("train/step_mult"), "anchor_fallbacks": v.get("train/anchor_fallbacks"),
-                     "controllers_kept": v.get("train/controllers_kept"), "wall_s": round(time.time() - started, 1)})
+                     "controllers_kept": v.get("train/controllers_kept"), "wall_s": round(time.time() - started, 1),
+                     "train_failed": failed(train, range(M)), "heldout_failed": failed(held, HELD_OUT.get(
+                         env_id, range(len(test))))})
         r = rows[-1]
         print(f"  it {it:3d} ({it * N} episodes/cond): held-out {r['heldout_success']:.3f} train "
               f"{r['train_success']:.3f} rollouts {r['sample_success']:.2f} ({r['wall_s']:.0f} s)", flush=True)
@@ -194,7 +205,8 @@ def load_runs(env_id: str, variant: str) -> dict[int, list[dict]]:
     runs = {}
     for path in sorted((OUT / env_folder_name(env_id)).glob(f"{variant}_seed*.csv")):
         with open(path) as fh:
-            rows = [{k: float(v) if v not in ("", "None") else np.nan for k, v in row.items()}
+            rows = [{k: v if k in TEXT_FIELDS else float(v) if v not in ("", "None") else np.nan
+                     for k, v in row.items()}
                     for row in csv.DictReader(fh)]
         runs[int(path.stem.split("_seed")[1])] = rows
     return runs

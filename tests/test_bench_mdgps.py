@@ -116,3 +116,15 @@ def test_a_seed_run_without_a_budget_takes_its_variants_on_disk_else_the_envs(tm
     # a rerun keeps its own budget whatever is given, and says it ignores what was
     call, out = main("door_pilqr_onpolicy_decay_4000", "--seeds", "0", "--episodes", "5")
     assert call == (door, "door_pilqr_onpolicy_decay_4000", 0, 4000, 40) and "ignores --episodes" in out
+
+
+def test_the_failed_conditions_are_named_and_read_back_as_text(tmp_path, monkeypatch):
+    monkeypatch.setattr(bench_mdgps, "OUT", tmp_path / "results" / "mdgps")
+    evaluation = {"per_condition_success": [1.0, 0.0, 1.0, 0.5, float("nan")]}
+    assert bench_mdgps.failed(evaluation, [0, 1, 2, 3, 4]) == "1 3"  # NaN: no success reported, not a failure
+    assert bench_mdgps.failed({"per_condition_success": [1.0, 1.0]}, [5, 7]) == ""
+    row = {**dict.fromkeys(bench_mdgps.FIELDS, 0.25), "heldout_failed": "5 7", "train_failed": ""}
+    bench_mdgps.write_rows(bench_mdgps.run_path("gps/Door-v0", "door_pilqr", 0), [row])
+    (loaded,) = bench_mdgps.load_runs("gps/Door-v0", "door_pilqr")[0]
+    assert loaded["heldout_failed"] == "5 7" and loaded["train_failed"] == ""
+    assert loaded["heldout_success"] == 0.25  # the numbers stay numbers
