@@ -235,10 +235,38 @@ def test_save_load_keeps_the_duals_and_the_predictions(method, tmp_path):
     np.testing.assert_array_equal(agent.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
 
 
-@pytest.mark.parametrize("method", ["dual_gd", "badmm"])
-def test_checkpoint_resumes_exactly(method, tmp_path):
+def test_s_step_history_fits_earlier_states_with_the_samplers_actions_and_their_steps_duals():
+    """dual_gd with ``s_step_history=2``: the second iteration's S-step fits the first iteration's states too, stacked
+    before its own, each with the sampling controllers' mean action and the λ_{i,t} of its condition and step; with
+    the default only its own, weighted alike."""
+    def second_fit(history):
+        agent = GPS(env=di_env(), seed=2, s_step_history=history, **SMALL)
+        calls, fit = [], agent.policy.fit
+
+        def recording_fit(obs, target, precision, rng, weights=None):
+            calls.append((obs.copy(), target.copy(), None if weights is None else np.array(weights)))
+            return fit(obs, target, precision, rng, weights)
+
+        agent.policy.fit = recording_fit
+        agent.learn(2 * 2 * 100)
+        first_states = agent.last_samples.X.copy()
+        sampler, duals = agent.controllers, agent.policy_dual.copy()  # what the next S-step fits to and weighs by
+        agent.learn(2 * 2 * 100, reset_num_timesteps=False)
+        return calls[-1], first_states, agent.last_samples.X, sampler, duals
+
+    (obs, target, weights), old_X, new_X, sampler, duals = second_fit(2)
+    assert obs.shape[:3] == (2, 4, 100)  # 2 conditions, 2 + 2 samples, T
+    X = np.concatenate([old_X, new_X], axis=1)
+    np.testing.assert_allclose(target, np.einsum("mtij,mntj->mnti", sampler.K, X) + sampler.k[:, None], atol=1e-12)
+    np.testing.assert_array_equal(weights, np.broadcast_to(duals[:, None], (2, 4, 100)))
+    (obs, _, weights), *_ = second_fit(1)
+    assert obs.shape[:3] == (2, 2, 100) and weights.shape == (2, 2, 100)
+
+
+@pytest.mark.parametrize("method, history", [("dual_gd", 1), ("badmm", 1), ("dual_gd", 3)])
+def test_checkpoint_resumes_exactly(method, history, tmp_path):
     kwargs = {"method": method, "num_samples": 3, "seed": 5, "prior_max_samples": 6, "policy_kwargs": FAST_POLICY,
-              "conditions": [0, 1]}
+              "conditions": [0, 1], "s_step_history": history}
     steps = 2 * 3 * 100
     reference = GPS(env=di_env(), **kwargs)
     reference.learn(4 * steps)
@@ -264,6 +292,11 @@ def test_bad_arguments_are_refused_clearly():
         GPS(env=env, method="badmm", init_dual=0.0)
     with pytest.raises(ValueError, match="step_rule"):
         GPS(env=env, step_rule="mc")
+    for bad in ({"method": "badmm"}, {"inner_iterations": 2}):
+        with pytest.raises(ValueError, match="s_step_history=2 needs method='dual_gd' with inner_iterations=1"):
+            GPS(env=env, s_step_history=2, **bad)
+    with pytest.raises(ValueError, match="s_step_history must be a whole number"):
+        GPS(env=env, s_step_history=0)
 
 
 def test_every_hyperparameter_entry_builds_the_agent_with_both_methods():

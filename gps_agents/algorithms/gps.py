@@ -45,6 +45,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from gps_agents.algorithms.local_base import LocalControllerAlgorithm
 from gps_agents.algorithms.lqr_flm import LQRFLM, dynamics_hyperparameters, new_step_multiplier
 from gps_agents.algorithms.mdgps import MDGPS
+from gps_agents.algorithms.s_step_history import StateHistory
 from gps_agents.cost import QuadraticCost
 from gps_agents.dynamics import LinearGaussianDynamics
 from gps_agents.linear_gaussian import LinearGaussianController, controller_arrays, controller_from_arrays
@@ -88,6 +89,11 @@ class GPS(MDGPS):
         iterations is not offered).
     :param inner_iterations: rounds of S-step, dual step and C-step per iteration (default 1 for ``dual_gd``, 4 for
         ``badmm``).
+    :param s_step_history: ``dual_gd`` with one round only: how many iterations' sampled states the S-step fits the
+        network at, this one included (default 1, the 2014 method's). The earlier states get the samplers' actions
+        and precisions and the current λ_{i,t} of their condition and step, as MDGPS's option
+        (:mod:`gps_agents.algorithms.s_step_history`): the network is fitted to a wider state set that changes less
+        between iterations, for the same Adam steps.
     :param weight_rule: ``badmm``: how ν_t moves, ``"kl"`` (ν_t + dual_rate·KL(p ‖ π_θ)_t), ``"fixed"``, ``"ratio"``
         or ``"spread"`` (the original's ``fixed_lg_step`` 0, 1, 2, 3). Default ``"spread"``, the rule of every
         experiment the original shipped, not its ALG_BADMM default ``"kl"``: with ``"kl"`` and lg_step 10, ν rose to
@@ -143,6 +149,7 @@ class GPS(MDGPS):
         init_dual: float = 0.01,
         dual_rate: float | None = None,
         inner_iterations: int | None = None,
+        s_step_history: int = 1,
         weight_rule: str | None = None,
         mean_dual_rate: float = 0.1,
         mean_dual_rate_covar: float = 0.0,
@@ -188,6 +195,10 @@ class GPS(MDGPS):
         inner = METHOD_DEFAULTS[method]["inner_iterations"] if inner_iterations is None else inner_iterations
         if kl_step <= 0 or init_dual < 0 or dual_rate < 0 or inner < 1:
             raise ValueError("kl_step must be positive, init_dual and dual_rate non-negative, inner_iterations ≥ 1.")
+        history = StateHistory(s_step_history).iterations
+        if history > 1 and (method != "dual_gd" or inner != 1):
+            raise ValueError(f"s_step_history={history} needs method='dual_gd' with inner_iterations=1: BADMM's "
+                             "Lagrange terms and the rounds after the first belong to this iteration's samples alone.")
         if method == "badmm" and init_dual <= 0:
             raise ValueError("badmm divides its Lagrange terms by ν: init_dual must be positive.")
         if policy_prior not in ("gmm", None):
@@ -196,9 +207,9 @@ class GPS(MDGPS):
             "method": method, "kl_step": float(kl_step), "min_step_mult": float(min_step_mult),
             "max_step_mult": float(max_step_mult), "min_mult": float(min_mult), "max_mult": float(max_mult),
             "step_rule": step_rule, "init_dual": float(init_dual), "dual_rate": float(dual_rate),
-            "inner_iterations": int(inner), "weight_rule": weight_rule, "mean_dual_rate": float(mean_dual_rate),
-            "mean_dual_rate_covar": float(mean_dual_rate_covar), "policy_prior": policy_prior,
-            "policy_prior_max_samples": int(policy_prior_max_samples),
+            "inner_iterations": int(inner), "s_step_history": history, "weight_rule": weight_rule,
+            "mean_dual_rate": float(mean_dual_rate), "mean_dual_rate_covar": float(mean_dual_rate_covar),
+            "policy_prior": policy_prior, "policy_prior_max_samples": int(policy_prior_max_samples),
             "policy_prior_strength": float(policy_prior_strength), "policy_sample_mode": policy_sample_mode,
             "linearization_regularization": float(linearization_regularization),
             **dynamics_hyperparameters(dynamics_prior, prior_max_clusters, prior_min_samples_per_cluster,
@@ -214,7 +225,7 @@ class GPS(MDGPS):
     # ------------------------------------------------------------------ setup
     def _setup_local(self) -> None:
         LQRFLM._setup_local(self)  # η, step multipliers, dynamics priors, the previous fit
-        self._setup_network_fit(1)  # this iteration's states only: λ and BADMM's multipliers weigh them
+        self._setup_network_fit(self.hyper["s_step_history"])
         M, T, dX, dU = self.task.num_conditions, self.task.horizon, self.task.state_dim, self.task.action_dim
         self.prev_anchor = None  # MDGPS's step-rule state; GPS keeps its own (below)
         #: λ_{i,t} of the 2014 method, ν_t of BADMM: the weight of the policy KL per condition and step
@@ -274,11 +285,12 @@ class GPS(MDGPS):
         return values
 
     def _sample_weights(self, samples: TrajectorySamples) -> np.ndarray | None:
-        """λ_{i,t} (ν_t) for every sample ``(M, N, T)``; uniform while all are zero (then any fit minimises the
-        weighted KL, and the plain one is the sensible choice)."""
+        """λ_{i,t} (ν_t) of every sample's condition and step ``(M, 1, T)``, for all the states the S-step fits at;
+        uniform while all are zero (then any fit minimises the weighted KL, and the plain one is the sensible
+        choice)."""
         if not np.any(self.policy_dual > 0):
             return None
-        return np.broadcast_to(self.policy_dual[:, None], samples.cost.shape)
+        return self.policy_dual[:, None]
 
     def _dual_step(self, samples: TrajectorySamples, sampler: LinearGaussianController, new: LinearGaussianController,
                    anchor: LinearGaussianController, last: bool) -> None:

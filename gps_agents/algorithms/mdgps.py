@@ -94,7 +94,7 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, LQRFLM):
     :param s_step_history: how many iterations' sampled states the S-step fits the network at, this one included
         (default 1, the original's). The earlier states are given the new controllers' actions and precisions
         (:mod:`gps_agents.algorithms.s_step_history`), so the fit sees more states and a set that changes less
-        between iterations; the Adam steps per fit stay the same. MDGPS only: GPS always fits this iteration's.
+        between iterations; the Adam steps per fit stay the same. GPS has it too (``dual_gd``).
     :param policy_prior: ``"gmm"`` (the prior of the policy linearisation) or ``None`` (plain regression).
     :param policy_prior_max_samples: trajectories in its window.
     :param policy_prior_strength: its pseudo-observations.
@@ -344,11 +344,14 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, LQRFLM):
 
         :param samples: the iteration's samples.
         :param new: the controllers to teach ``(M, T, ...)``.
-        :param weights: per-sample weights ``(M, N, T)`` (GPS: its duals; default uniform).
-        :param target_offset: added to the controllers' mean actions ``(M, N, T, dU)`` (BADMM's Lagrange terms).
-            Both belong to this iteration's samples, which is why GPS keeps no earlier states.
+        :param weights: weights of the states fitted at, broadcast over their leading axes ``(M, ·, T)`` (GPS: its
+            duals per condition and step; default uniform).
+        :param target_offset: added to the controllers' mean actions ``(M, N, T, dU)`` (BADMM's Lagrange terms:
+            this iteration's samples only, so BADMM keeps no earlier states).
         """
         X, obs = self.state_history.with_current(samples.X, samples.obs)
+        if weights is not None:
+            weights = np.broadcast_to(weights, X.shape[:3])
         target = np.einsum("mtij,mntj->mnti", new.K, X) + new.k[:, None]
         if target_offset is not None:
             target = target + target_offset
