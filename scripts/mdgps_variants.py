@@ -145,6 +145,32 @@ VARIANTS["door_pilqr_decay_onpolicy1000_avg"] = with_policy("door_pilqr_decay_on
 #: blind Insertion2D's small-network GPS likewise (its held-out success swings between 3 and 4 of the 5 inside
 #: positions from one evaluation to the next, constant step size)
 VARIANTS["gps_net40_avg"] = with_policy("gps_net40", average_rate=0.1)
+#: blind Insertion2D's annealed small-network GPS with a smoother network: per-condition logs (seed 0, rerun
+#: 2026-12-21) show its network opening all 4 training corners while it fails 2 of the 5 inside positions between them,
+#: (0.1, 0) and (0, 0.1): it fits the training conditions without interpolating. Weight decay 10x the original's 0.005,
+#: or tanh units instead of relu
+VARIANTS["gps_net40_decay_wd05"] = with_policy("gps_net40_decay", weight_decay=0.05)
+VARIANTS["gps_net40_decay_tanh"] = with_policy("gps_net40_decay", activation="tanh")
+#: weight decay 0.05 held 0.8 at 34 of the 40 evaluations from 160 episodes per condition on (19 without): more of it
+VARIANTS["gps_net40_decay_wd02"] = with_policy("gps_net40_decay", weight_decay=0.2)
+#: and handed out as the running average of its weights (average_rate 0.1): the 6 misses of the 40 were dips of one
+#: to two evaluations, about as long as the average's memory (~10 fits)
+VARIANTS["gps_net40_decay_wd05_avg"] = with_policy("gps_net40_decay_wd05", average_rate=0.1)
+#: and fitted on the last 3 iterations' states (s_step_history 3, which alone held 0.8 at 17 of 24 evaluations)
+VARIANTS["gps_net40_decay_wd05_hist3"] = {**VARIANTS["gps_net40_decay_wd05"], "s_step_history": 3}
+#: and with a quarter of the Adam steps per fit (500): late in a run the controllers barely move (step multiplier
+#: 0.02-0.3) while the network refitted on each iteration's 20 fresh trajectories swings between 3 and 4 of the 5
+#: inside positions, so each fit should move it less
+VARIANTS["gps_net40_decay_it500"] = with_policy("gps_net40_decay", iterations=500)
+#: and with the S-step fitting the last 3 iterations' states (60 trajectories instead of 20), relabelled with the
+#: samplers and weighted by their steps' current λ (s_step_history): the same aim, less noise in what each fit sees
+VARIANTS["gps_net40_decay_hist3"] = {**VARIANTS["gps_net40_decay"], "s_step_history": 3}
+#: Reacher's distance-cost pair sampling from the network (sample_on_policy, from the second iteration), as the
+#: original's on-policy MDGPS reacher (icra_reacher/mdgps_on) and its PILQR-MDGPS door config: never tried on Reacher.
+#: With on-policy samples PI2's half weighs the costs of what the network itself does, which LQR-FLM's linear model
+#: only predicts (run to 120 episodes per condition, evaluated after every iteration, as the _e5 reruns)
+for _name in ("lqr_flm_kl03_decay_l2norm", "pilqr_n5_d10_kl025_decay_l2norm"):
+    VARIANTS[f"{_name}_onpolicy"] = {**VARIANTS[_name], "sample_on_policy": True}
 #: reruns: Reacher's distance-cost pair evaluated after every iteration, Door's on-policy annealed variant run longer
 for _name in ("lqr_flm_kl03_decay_l2norm", "pilqr_n5_d10_kl025_decay_l2norm", "lqr_flm_kl06_decay_l2norm",
               "pilqr_n5_d10_kl025_step2x_decay_l2norm", "lqr_flm_kl09_decay_l2norm",
