@@ -153,6 +153,11 @@ VARIANTS["gps_net40_decay_wd05"] = with_policy("gps_net40_decay", weight_decay=0
 VARIANTS["gps_net40_decay_tanh"] = with_policy("gps_net40_decay", activation="tanh")
 #: weight decay 0.05 held 0.8 at 34 of the 40 evaluations from 160 episodes per condition on (19 without): more of it
 VARIANTS["gps_net40_decay_wd02"] = with_policy("gps_net40_decay", weight_decay=0.2)
+#: and between the two (0.2 held 0.8 at 6 of 8 on seed 0 but fell to 0.2 at its end)
+VARIANTS["gps_net40_decay_wd01"] = with_policy("gps_net40_decay", weight_decay=0.1)
+#: and with the laplace rule's step multiplier capped at 1 instead of 10: before one of the late dips (seed 2, 260
+#: episodes per condition) the multiplier had jumped from 0.5 to 2.3 and the controllers moved 47 nats
+VARIANTS["gps_net40_decay_wd05_mult1"] = {**VARIANTS["gps_net40_decay_wd05"], "max_step_mult": 1.0}
 #: and handed out as the running average of its weights (average_rate 0.1): the 6 misses of the 40 were dips of one
 #: to two evaluations, about as long as the average's memory (~10 fits)
 VARIANTS["gps_net40_decay_wd05_avg"] = with_policy("gps_net40_decay_wd05", average_rate=0.1)

@@ -19,7 +19,8 @@ One iteration:
 4. ``inner_iterations`` rounds (1 for ``dual_gd``, 4 for ``badmm``) of
 
    a. S-step: the network is fitted to the controllers (the samplers in the first round, the newest ones after),
-      each sample weighted by λ_{i,t} (ν_t), precision-weighted; BADMM shifts the targets by its multipliers.
+      each sample weighted by λ_{i,t} (ν_t), precision-weighted, at this iteration's states (``s_step_history``:
+      the last k iterations'); BADMM shifts the targets by its multipliers.
       BADMM skips this in the very first round, where the network has seen nothing (as the original);
    b. the policy's linearisation π̄ around the samples (:meth:`MDGPS.linearize <gps_agents.MDGPS.linearize>`);
    c. dual step: ``dual_gd``, in the last round, λ_t ← λ_t + α·KL_t with KL_t the Monte-Carlo estimate of

@@ -36,7 +36,9 @@ gps/Reacher-v0:
 # smoke run, mdgps.yml: 1/4 and 5/9). Measured over 3 seeds (30 iterations, scripts/bench_mdgps.py --env
 # gps/Insertion2D-v0 --variants gps gps_net40): 0.44 +- 0.08 of the 5 held-out positions inside the training square
 # with this entry; with policy_kwargs net_arch [40] 0.75 +- 0.03 over 5 seeds of 60 iterations
-# (results/mdgps_Insertion2D-v0.md).
+# (results/mdgps_Insertion2D-v0.md). With net_arch [40], learning_rate_decay and weight_decay 0.05 (10x the default)
+# 0.8 at 34 of the 40 evaluations after 160 episodes per condition (19 without the weight decay), but final 0.73 +- 0.06;
+# with max_step_mult 1 as well, final 0.76 +- 0.05 (the GPS half of the issue's 0.8 is still missed).
 gps/Insertion2D-v0:
   <<: *gps-defaults
   n_timesteps: 40000            # 20 iterations
