@@ -204,7 +204,8 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
 # ----------------------------------------------------------------------------- report
 def load_runs(env_id: str, variant: str) -> dict[int, list[dict]]:
     runs = {}
-    for path in sorted((OUT / env_folder_name(env_id)).glob(f"{variant}_seed*.csv")):
+    paths = (OUT / env_folder_name(env_id)).glob(f"{variant}_seed*.csv")
+    for path in sorted(paths, key=lambda p: int(p.stem.split("_seed")[1])):  # seed 10 after 9, not after 1
         with open(path) as fh:
             rows = [{k: v if k in TEXT_FIELDS else float(v) if v not in ("", "None") else np.nan
                      for k, v in row.items()}
