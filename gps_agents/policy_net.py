@@ -102,9 +102,8 @@ class GaussianMLPPolicy(BasePolicy):
         optimiser's answer. 0.1 averages over about the last 10 fits. Measured there: where the fitted networks
         mostly succeed the average is steadier (with off-policy sampling first, it opened the door from all 4
         training positions at every evaluation after 2000 episodes per condition on each of 9 seeds, though not on
-        2 of 3 runs on another machine), where they
-        are still changing it lags about 10 fits behind, and on blind Insertion2D it made GPS worse; so it is off
-        by default.
+        2 of 3 runs on another machine), where they are still changing it lags about 10 fits behind, and on blind
+        Insertion2D it made GPS worse; so it is off by default.
     :param ent_reg: entropy regularisation of the closed-form variance.
     :param num_conditions: unused (the agents pass it to every policy).
     :param horizon: unused (likewise).
