@@ -66,9 +66,9 @@ REPORTS = {"gps/Reacher-v0": "mdgps"}
 THRESHOLDS = {"gps/Insertion2D-v0": 0.8, "gps/Door-v0": 0.8}
 FIELDS = ["iteration", "episodes_per_condition", "env_steps", "heldout_success", "heldout_cost", "train_success",
           "train_cost", "sample_success", "policy_kl", "kl", "step_mult", "anchor_fallbacks", "controllers_kept",
-          "wall_s", "train_failed", "heldout_failed"]  # anchor_fallbacks, controllers_kept: per iteration;
-#: the conditions the network failed on at an evaluation, space-separated (training indices, test:j's j): which
-#: positions a success rate is missing (these two and the two above are absent from older runs)
+          "wall_s", "train_failed", "heldout_failed"]  # anchor_fallbacks, controllers_kept: per iteration
+#: the conditions the network failed at an evaluation, space-separated (training indices, test:j's j); these two and
+#: the two above are absent from older runs
 TEXT_FIELDS = ("train_failed", "heldout_failed")
 FINAL_WINDOW = 3
 EVAL_EVERY = 20  #: default spacing of the evaluations [episodes per condition]
@@ -143,9 +143,15 @@ def write_rows(path: Path, rows: list[dict]) -> None:
         writer.writerows(rows)
 
 
+def scored_held_out(env_id: str, num_test_conditions: int) -> list[int]:
+    """The indices j of the test:j conditions the network is scored on (all, unless ``HELD_OUT`` names some)."""
+    return list(HELD_OUT.get(env_id, range(num_test_conditions)))
+
+
 def failed(evaluation: dict, labels) -> str:
     """The labels of the conditions of ``evaluate_conditions``' result whose episodes did not all succeed."""
-    return " ".join(str(label) for label, rate in zip(labels, evaluation["per_condition_success"], strict=True) if rate < 1)
+    rates = evaluation["per_condition_success"]
+    return " ".join(str(label) for label, rate in zip(labels, rates, strict=True) if rate < 1)
 
 
 def variant_agent(env_id: str, variant: str, seed: int):
@@ -168,7 +174,8 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
         return gym.make(env_id, **env_kwargs)
 
     M, N = agent.task.num_conditions, agent.num_samples
-    test = [f"test:{j}" for j in HELD_OUT.get(env_id, range(make_env().unwrapped.num_test_conditions))]
+    held_out = scored_held_out(env_id, make_env().unwrapped.num_test_conditions)
+    test = [f"test:{j}" for j in held_out]
     iterations = max(1, episodes // N)
     every = max(1, eval_every // N)
     print(f"{env_id} {variant} seed {seed}: {iterations} iterations of {N} samples x {M} conditions ({source})",
@@ -190,8 +197,7 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
                      "policy_kl": v.get("train/policy_kl"), "kl": v.get("train/kl"),
                      "step_mult": v.get("train/step_mult"), "anchor_fallbacks": v.get("train/anchor_fallbacks"),
                      "controllers_kept": v.get("train/controllers_kept"), "wall_s": round(time.time() - started, 1),
-                     "train_failed": failed(train, range(M)), "heldout_failed": failed(held, HELD_OUT.get(
-                         env_id, range(len(test))))})
+                     "train_failed": failed(train, range(M)), "heldout_failed": failed(held, held_out)})
         r = rows[-1]
         print(f"  it {it:3d} ({it * N} episodes/cond): held-out {r['heldout_success']:.3f} train "
               f"{r['train_success']:.3f} rollouts {r['sample_success']:.2f} ({r['wall_s']:.0f} s)", flush=True)
@@ -204,13 +210,11 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
 # ----------------------------------------------------------------------------- report
 def load_runs(env_id: str, variant: str) -> dict[int, list[dict]]:
     runs = {}
-    paths = (OUT / env_folder_name(env_id)).glob(f"{variant}_seed*.csv")
-    for path in sorted(paths, key=lambda p: int(p.stem.split("_seed")[1])):  # seed 10 after 9, not after 1
-        with open(path) as fh:
-            rows = [{k: v if k in TEXT_FIELDS else float(v) if v not in ("", "None") else np.nan
-                     for k, v in row.items()}
-                    for row in csv.DictReader(fh)]
-        runs[int(path.stem.split("_seed")[1])] = rows
+    paths = {int(p.stem.split("_seed")[1]): p for p in (OUT / env_folder_name(env_id)).glob(f"{variant}_seed*.csv")}
+    for seed in sorted(paths):  # by number: seed 10 after 9, not after 1
+        with open(paths[seed]) as fh:
+            runs[seed] = [{k: v if k in TEXT_FIELDS else float(v) if v not in ("", "None") else np.nan
+                           for k, v in row.items()} for row in csv.DictReader(fh)]
     return runs
 
 
@@ -236,7 +240,7 @@ def report(env_id: str, threshold: float) -> None:
     runs = {v: load_runs(env_id, v) for v in VARIANTS}
     hyperparams, _ = load_hyperparams("mdgps", env_id)
     env = gym.make(env_id, **(hyperparams.get("env_kwargs") or {})).unwrapped
-    held_out = list(HELD_OUT.get(env_id, range(env.num_test_conditions)))
+    held_out = scored_held_out(env_id, env.num_test_conditions)
     M, n_test = env.num_conditions, len(held_out)
     scored = "" if n_test == env.num_test_conditions else f" (test:{held_out[0]}–{held_out[-1]} of {env.num_test_conditions})"
     name = REPORTS.get(env_id, f"mdgps_{env_id.split('/')[-1]}")

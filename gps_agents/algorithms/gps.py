@@ -264,7 +264,7 @@ class GPS(MDGPS):
                 s_started = time.perf_counter()
                 offset = (badmm_target_offset(new, samples.X, self.policy_dual, self.lambda_k, self.lambda_K)
                           if badmm else None)
-                values.update(self._s_step(samples, new, self._sample_weights(samples), offset))
+                values.update(self._s_step(samples, new, self._sample_weights(), offset))
                 s_time += time.perf_counter() - s_started
             anchor = self.linearize(samples, add_samples=inner == 0)
             if teach:
@@ -285,7 +285,7 @@ class GPS(MDGPS):
             values["train/lambda_k_norm"] = float(np.linalg.norm(self.lambda_k, axis=-1).mean())
         return values
 
-    def _sample_weights(self, samples: TrajectorySamples) -> np.ndarray | None:
+    def _sample_weights(self) -> np.ndarray | None:
         """λ_{i,t} (ν_t) of every sample's condition and step ``(M, 1, T)``, for all the states the S-step fits at;
         uniform while all are zero (then any fit minimises the weighted KL, and the plain one is the sensible
         choice)."""
