@@ -49,7 +49,16 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
-from common import env_folder_name, iteration_steps, load_hyperparams, make_agent, mean_std, write_report
+from common import (
+    cpu_model,
+    env_folder_name,
+    iteration_steps,
+    load_hyperparams,
+    make_agent,
+    mean_std,
+    package_versions,
+    write_report,
+)
 from mdgps_variants import RERUNS, VARIANTS
 
 import envs  # noqa: F401  (registers gps/*)
@@ -66,10 +75,12 @@ REPORTS = {"gps/Reacher-v0": "mdgps"}
 THRESHOLDS = {"gps/Insertion2D-v0": 0.8, "gps/Door-v0": 0.8}
 FIELDS = ["iteration", "episodes_per_condition", "env_steps", "heldout_success", "heldout_cost", "train_success",
           "train_cost", "sample_success", "policy_kl", "kl", "step_mult", "anchor_fallbacks", "controllers_kept",
-          "wall_s", "train_failed", "heldout_failed"]  # anchor_fallbacks, controllers_kept: per iteration
-#: the conditions the network failed at an evaluation, space-separated (training indices, test:j's j); these two and
-#: the two above are absent from older runs
-TEXT_FIELDS = ("train_failed", "heldout_failed")
+          "wall_s", "train_failed", "heldout_failed", "machine"]  # anchor_fallbacks, controllers_kept: per iteration
+#: the conditions the network failed at an evaluation, space-separated (training indices, test:j's j), and the machine
+#: that ran it (:func:`machine`); these three and the two above are absent from older runs
+TEXT_FIELDS = ("train_failed", "heldout_failed", "machine")
+#: the packages whose floating-point kernels a run's numbers depend on, named in its ``machine`` column
+NUMERIC_PACKAGES = ("numpy", "scipy", "torch", "mujoco")
 FINAL_WINDOW = 3
 EVAL_EVERY = 20  #: default spacing of the evaluations [episodes per condition]
 #: the budget of a variant's first seed, (episodes per condition, evaluation spacing): what the issue's comparisons
@@ -154,6 +165,14 @@ def failed(evaluation: dict, labels) -> str:
     return " ".join(str(label) for label, rate in zip(labels, rates, strict=True) if rate < 1)
 
 
+def machine() -> str:
+    """The CPU and the numeric packages' versions, e.g. ``AMD EPYC; numpy 2.4.6, scipy 1.17.1, ...``: runs of one seed
+    agree across machines only to the first evaluations (the network's kernels differ in the last bits and contact
+    makes that grow), so each row says where it was made."""
+    versions = package_versions()
+    return f"{cpu_model()}; " + ", ".join(f"{name} {versions[name]}" for name in NUMERIC_PACKAGES)
+
+
 def variant_agent(env_id: str, variant: str, seed: int):
     """The agent of one run: the env entry with ``VARIANTS[variant]`` over it (its ``algo`` picks GPS or MDGPS, its
     ``env_kwargs`` update the entry's env kwargs). :return: the agent, its env kwargs and where the entry came from."""
@@ -182,7 +201,7 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
           flush=True)
     tmp = path.with_suffix(".part")
     rows: list[dict] = []
-    started = time.time()
+    started, where = time.time(), machine()
     for it in range(1, iterations + 1):
         agent.learn(iteration_steps(agent), reset_num_timesteps=False, log_interval=0)
         if it % every and it != iterations:
@@ -197,7 +216,8 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
                      "policy_kl": v.get("train/policy_kl"), "kl": v.get("train/kl"),
                      "step_mult": v.get("train/step_mult"), "anchor_fallbacks": v.get("train/anchor_fallbacks"),
                      "controllers_kept": v.get("train/controllers_kept"), "wall_s": round(time.time() - started, 1),
-                     "train_failed": failed(train, range(M)), "heldout_failed": failed(held, held_out)})
+                     "train_failed": failed(train, range(M)), "heldout_failed": failed(held, held_out),
+                     "machine": where})
         r = rows[-1]
         print(f"  it {it:3d} ({it * N} episodes/cond): held-out {r['heldout_success']:.3f} train "
               f"{r['train_success']:.3f} rollouts {r['sample_success']:.2f} ({r['wall_s']:.0f} s)", flush=True)

@@ -128,3 +128,16 @@ def test_the_failed_conditions_are_named_and_read_back_as_text(tmp_path, monkeyp
     (loaded,) = bench_mdgps.load_runs("gps/Door-v0", "door_pilqr")[0]
     assert loaded["heldout_failed"] == "5 7" and loaded["train_failed"] == ""
     assert loaded["heldout_success"] == 0.25  # the numbers stay numbers
+
+
+def test_each_row_names_the_machine_and_its_numeric_packages(tmp_path, monkeypatch):
+    import numpy
+    import torch
+
+    where = bench_mdgps.machine()
+    assert where.startswith(bench_mdgps.cpu_model() + "; ")
+    assert f"numpy {numpy.__version__}" in where and f"torch {torch.__version__}" in where
+    monkeypatch.setattr(bench_mdgps, "OUT", tmp_path / "results" / "mdgps")
+    row = {**dict.fromkeys(bench_mdgps.FIELDS, 1.0), "train_failed": "", "heldout_failed": "", "machine": where}
+    bench_mdgps.write_rows(bench_mdgps.run_path("gps/Door-v0", "door_pilqr", 0), [row])
+    assert bench_mdgps.load_runs("gps/Door-v0", "door_pilqr")[0][0]["machine"] == where  # text, not a number

@@ -12,20 +12,14 @@ from pathlib import Path
 
 import numba as nb
 import numpy as np
+from common import cpu_model
 
 from solver_bench.optional import ca, crocoddyl
 
 
 def machine_info() -> list[tuple[str, str]]:
     info = [("date (UTC)", _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"))]
-    cpu = platform.processor() or "?"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     affinity = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     info += [("CPU", cpu), ("CPU count", f"{os.cpu_count()} (usable by this process: {affinity})"),
              ("platform", platform.platform()), ("python", platform.python_version())]
