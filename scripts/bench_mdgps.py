@@ -11,8 +11,8 @@ original PILQR tasks' covariance damping 10; ``pilqr_n5_d10_kl05``: and PI2's KL
 ``GPS`` with its entry of ``scripts/hyperparams/gps.yml`` (the latter with one hidden layer of 40), and
 ``lqr_flm_net40`` LQR-FLM-MDGPS with that one hidden layer of 40; a ``_decay`` suffix anneals the network's Adam
 step size to 0 over each fit (``policy_kwargs: {learning_rate_decay: true}``); the comments at ``VARIANTS`` say what
-the rest change (``_b256``, ``kl025``, ``kl03``, ``dual1``, ``dual10``, ``const_dual1``, ``wd05``, ``hist3``,
-``_onpolicy``, the door settings;
+the rest change (``_b256``, ``kl025``, ``kl03``, ``dual1``, ``dual03``, ``dual10``, ``const_dual1``, ``wd05``,
+``mult1``, ``full``, ``hist3``, ``_onpolicy``, the door settings;
 ``onpolicy1000`` samples from the network after the first 1000 episodes per condition; ``_l2norm`` runs Reacher with
 the distance itself as its cost, through the variant's ``env_kwargs``; ``_e5`` and ``_4000`` are reruns of their
 variant evaluated after every iteration or run longer, ``RERUNS``). The budget is ``--episodes`` per training

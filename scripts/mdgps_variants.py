@@ -182,3 +182,19 @@ for _name in ("lqr_flm_kl03_decay_l2norm", "pilqr_n5_d10_kl025_decay_l2norm", "l
               "pilqr_n5_d10_kl025_step3x_decay_l2norm"):
     add_rerun(f"{_name}_e5", _name, episodes=120, eval_every=5)
 add_rerun("door_pilqr_onpolicy_decay_4000", "door_pilqr_onpolicy_decay", episodes=4000, eval_every=40)
+#: blind Insertion2D's best GPS (weight decay 0.05, step multiplier capped at 1) with each fit's minibatch noise removed:
+#: every Adam step sees all of the iteration's samples (batch_size above their number). Its late dips last one or two
+#: evaluations while the controllers barely move (step multiplier 0.02-0.2), and refits of one S-step in other
+#: minibatch orders had opened the door from 2-4 of its 4 training positions: the fit's own noise may set them off
+VARIANTS["gps_net40_decay_wd05_mult1_full"] = with_policy("gps_net40_decay_wd05_mult1", batch_size=100_000)
+#: and with λ raised 3x faster (α = 0.3): MDGPS, which meets the target, keeps its network within 0.3-5 nats of the
+#: controllers and its held-out success never moves late; GPS's stays at 20-500 nats with λ balanced over the four
+#: conditions (1-2.5 after 170 episodes per condition, seed 1 rerun), so its controllers go where the network cannot
+VARIANTS["gps_net40_decay_wd05_mult1_dual03"] = {**VARIANTS["gps_net40_decay_wd05_mult1"], "dual_rate": 0.3}
+#: Door's best variant (off-policy first, on-policy after 1000 episodes per condition, weights averaged) with weight
+#: decay 0.05, 10x the original's: on blind Insertion2D the smoother network held GPS's held-out success at 0.8 at 34 of
+#: 40 late evaluations (19 without); Door's misses are the same kind, one training position lost now and then late
+VARIANTS["door_pilqr_decay_onpolicy1000_avg_wd05"] = with_policy("door_pilqr_decay_onpolicy1000_avg", weight_decay=0.05)
+#: ablation of the one that meets the target (gps_net40_decay_wd05_mult1_dual03, 10 seeds): α = 0.3 alone, with the
+#: original's weight decay and step multiplier cap
+VARIANTS["gps_net40_decay_dual03"] = {**VARIANTS["gps_net40_decay"], "dual_rate": 0.3}
