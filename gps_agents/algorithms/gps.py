@@ -85,7 +85,9 @@ class GPS(MDGPS):
     :param init_dual: the starting λ_t (ν_t) of every condition and step (the original's ``init_pol_wt``, 0.01).
     :param dual_rate: ``dual_gd``: α of λ_t ← λ_t + α·KL_t (default 0.1: λ is in cost units per nat, so α depends on
         the task's cost scale; on four Reacher targets, 10 iterations, the network's cost was -12.9, -10.2, -6.9 and
-        +1.8 with α = 0.03, 0.1, 0.3 and 1, and its KL to the controllers 12, 2.2, 1.8 and 0.6 nats); ``badmm``:
+        +1.8 with α = 0.03, 0.1, 0.3 and 1, and its KL to the controllers 12, 2.2, 1.8 and 0.6 nats; on blind
+        Insertion2D α = 0.3 with ``weight_decay=0.05`` held the network's held-out success where 0.1 let it dip,
+        results/mdgps_Insertion2D-v0.md); ``badmm``:
         the step of the ``kl`` and ``fixed`` rules of ν (the original's ``lg_step``, default 10; its schedule over
         iterations is not offered).
     :param inner_iterations: rounds of S-step, dual step and C-step per iteration (default 1 for ``dual_gd``, 4 for

@@ -38,7 +38,10 @@ gps/Reacher-v0:
 # with this entry; with policy_kwargs net_arch [40] 0.75 +- 0.03 over 5 seeds of 60 iterations
 # (results/mdgps_Insertion2D-v0.md). With net_arch [40], learning_rate_decay and weight_decay 0.05 (10x the default)
 # 0.8 at 34 of the 40 evaluations after 160 episodes per condition (19 without the weight decay), but final 0.73 +- 0.06;
-# with max_step_mult 1 as well, final 0.76 +- 0.05 (the GPS half of the issue's 0.8 is still missed).
+# with max_step_mult 1 as well, final 0.76 +- 0.05; and with dual_rate 0.3 (λ raised 3x faster) as well, 0.8 at every
+# evaluation after 160 episodes per condition on 10 of 10 seeds (final 0.8 +- 0), but 0.74 +- 0.10 on 16 further
+# positions inside the square (scripts/mdgps_fresh_positions.py). This entry stays as it is: the bench's variants
+# are built over it, so each committed run keeps its meaning.
 gps/Insertion2D-v0:
   <<: *gps-defaults
   n_timesteps: 40000            # 20 iterations
