@@ -198,3 +198,7 @@ VARIANTS["door_pilqr_decay_onpolicy1000_avg_wd05"] = with_policy("door_pilqr_dec
 #: ablation of the one that meets the target (gps_net40_decay_wd05_mult1_dual03, 10 seeds): α = 0.3 alone, with the
 #: original's weight decay and step multiplier cap
 VARIANTS["gps_net40_decay_dual03"] = {**VARIANTS["gps_net40_decay"], "dual_rate": 0.3}
+#: and with λ raised 10x faster (α = 1): α = 0.3 held the five held-out positions on 10 of 10 seeds, yet every network
+#: still fails the two Δx = +0.1 training corners, whose controllers keep succeeding apart from it (rollouts 0.73);
+#: pulled harder, they may settle on one blind strategy for all four corners (α = 1 without weight decay: 0.53)
+VARIANTS["gps_net40_decay_wd05_mult1_dual1"] = {**VARIANTS["gps_net40_decay_wd05_mult1"], "dual_rate": 1.0}
