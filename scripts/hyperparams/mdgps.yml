@@ -67,7 +67,8 @@ gps/Insertion2D-v0:
 # Off-policy for the first 50 iterations and acting with the running average of the weights (variant
 # door_pilqr_decay_onpolicy1000_avg: the command above with on_policy_start:50, and average_rate: 0.1 in its
 # policy_kwargs): 4/4 training at every evaluation after 2000 episodes per condition on all 9 first seeds, the target
-# met on 8 of them (held-out 0.864 +- 0.039; seed 4 ends at 7 of 9); on another machine 1 of 3 runs meets it.
+# met on 8 of them (held-out 0.864 +- 0.039; seed 4 ends at 7 of 9); on another machine 1 of 4 new seeds meets it
+# (9 of 13 in all).
 gps/Door-v0:
   <<: *mdgps-defaults
   n_timesteps: 40000            # 20 iterations of 5 x 4 x 100 (lqr_flm)
