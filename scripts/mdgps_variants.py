@@ -202,3 +202,7 @@ VARIANTS["gps_net40_decay_dual03"] = {**VARIANTS["gps_net40_decay"], "dual_rate"
 #: still fails the two Δx = +0.1 training corners, whose controllers keep succeeding apart from it (rollouts 0.73);
 #: pulled harder, they may settle on one blind strategy for all four corners (α = 1 without weight decay: 0.53)
 VARIANTS["gps_net40_decay_wd05_mult1_dual1"] = {**VARIANTS["gps_net40_decay_wd05_mult1"], "dual_rate": 1.0}
+#: blind Insertion2D's MDGPS sampling from the network (from the second iteration): every network that meets the
+#: target fails the Δx = +0.1 training corners, whose controllers succeed off the network's path; on-policy, each
+#: C-step improves the network's own trajectory there within ε instead
+VARIANTS["lqr_flm_net40_decay_onpolicy"] = {**VARIANTS["lqr_flm_net40_decay"], "sample_on_policy": True}
