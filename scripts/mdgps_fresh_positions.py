@@ -26,20 +26,21 @@ import time
 import gymnasium as gym
 import numpy as np
 import torch as th
-from bench_mdgps import OUT, machine, run_path, variant_agent
+from bench_mdgps import HELD_OUT as BENCH_HELD_OUT
+from bench_mdgps import OUT, failed, load_runs, machine, variant_agent
 from common import env_folder_name, iteration_steps, mean_std
 from mdgps_variants import VARIANTS
 
+from envs.insertion.insertion2d import TEST_OFFSETS, TRAIN_OFFSETS
 from gps_agents.evaluation import evaluate_conditions
 
 ENV_ID = "gps/Insertion2D-v0"
-#: the 5 x 5 grid over the training square [-0.1, 0.1]^2 (Δx, Δz) [m], without its 4 corners (the training
-#: positions) and its centre and edge midpoints (test:0-4, the held-out positions every variant was scored on)
-_GRID = [(dx, dz) for dx in (-0.1, -0.05, 0.0, 0.05, 0.1) for dz in (-0.1, -0.05, 0.0, 0.05, 0.1)]
-_USED = {(-0.1, -0.1), (-0.1, 0.1), (0.1, -0.1), (0.1, 0.1), (0.0, 0.0), (-0.1, 0.0), (0.1, 0.0), (0.0, -0.1),
-         (0.0, 0.1)}
-FRESH_OFFSETS = np.array([p for p in _GRID if p not in _USED])
-HELD_OUT = [0, 1, 2, 3, 4]  #: test:0-4 of the default test offsets
+HELD_OUT = BENCH_HELD_OUT[ENV_ID]  #: the test:j the bench scores (test:0-4, inside the training square)
+#: the 5 x 5 grid over the training square [-0.1, 0.1]^2 (Δx, Δz) [m], without the training positions (its corners)
+#: and the held-out ones every variant was scored on (its centre and edge midpoints)
+_STEPS = (-0.1, -0.05, 0.0, 0.05, 0.1)
+_USED = {tuple(p) for p in np.vstack([TRAIN_OFFSETS, TEST_OFFSETS[HELD_OUT]]).round(10)}
+FRESH_OFFSETS = np.array([(dx, dz) for dx in _STEPS for dz in _STEPS if (round(dx, 10), round(dz, 10)) not in _USED])
 PATH = OUT / env_folder_name(ENV_ID) / "fresh_positions.csv"
 FIELDS = ["variant", "seed", "episodes_per_condition", "fresh_success", "fresh_failed", "heldout_success",
           "csv_heldout_success", "policy_kl", "csv_policy_kl", "same_run", "wall_s", "machine"]
@@ -62,15 +63,6 @@ def append_row(row: dict) -> None:
         writer.writerow(row)
 
 
-def last_csv_row(variant: str, seed: int) -> dict | None:
-    path = run_path(ENV_ID, variant, seed)
-    if not path.exists():
-        return None
-    with open(path) as fh:
-        rows = list(csv.DictReader(fh))
-    return rows[-1] if rows else None
-
-
 def score(variant: str, seed: int, episodes: int) -> dict:
     """Train one seed for ``episodes`` per condition and score its final network (see the module docstring)."""
     th.set_num_threads(1)
@@ -82,13 +74,12 @@ def score(variant: str, seed: int, episodes: int) -> dict:
     fresh = evaluate_conditions(agent, lambda: gym.make(ENV_ID, **env_kwargs, test_offsets=FRESH_OFFSETS),
                                 [f"test:{j}" for j in range(len(FRESH_OFFSETS))])
     held = evaluate_conditions(agent, lambda: gym.make(ENV_ID, **env_kwargs), [f"test:{j}" for j in HELD_OUT])
-    failed = [f"({dx:g},{dz:g})" for (dx, dz), rate in zip(FRESH_OFFSETS, fresh["per_condition_success"], strict=True)
-              if rate < 1]
     kl = float(agent.last_update_info.get("train/policy_kl"))
-    last = last_csv_row(variant, seed)
-    same = last is not None and int(last["iteration"]) == iterations and float(last["policy_kl"]) == kl
+    last = (load_runs(ENV_ID, variant).get(seed) or [None])[-1]  # the bench's CSV of this seed, if any
+    same = last is not None and int(last["iteration"]) == iterations and last["policy_kl"] == kl
     return {"variant": variant, "seed": seed, "episodes_per_condition": iterations * agent.num_samples,
-            "fresh_success": fresh["success_rate"], "fresh_failed": " ".join(failed),
+            "fresh_success": fresh["success_rate"],
+            "fresh_failed": failed(fresh, [f"({dx:g},{dz:g})" for dx, dz in FRESH_OFFSETS]),
             "heldout_success": held["success_rate"], "csv_heldout_success": last["heldout_success"] if last else "",
             "policy_kl": kl, "csv_policy_kl": last["policy_kl"] if last else "", "same_run": same,
             "wall_s": round(time.time() - started, 1), "machine": machine()}
