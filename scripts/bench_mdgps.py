@@ -182,6 +182,37 @@ def variant_agent(env_id: str, variant: str, seed: int):
     return agent, env_kwargs, source
 
 
+def evaluation_points(agent, episodes: int, eval_every: int, start: int = 0):
+    """Train ``agent`` one iteration at a time from iteration ``start`` to ``episodes`` per condition, yielding the
+    iteration after each one the bench evaluates at: every ``eval_every`` episodes per condition, and the last."""
+    N = agent.num_samples
+    iterations, every = max(1, episodes // N), max(1, eval_every // N)
+    for it in range(start + 1, iterations + 1):
+        agent.learn(iteration_steps(agent), reset_num_timesteps=False, log_interval=0)
+        if it % every == 0 or it == iterations:
+            yield it
+
+
+def evaluation_row(agent, make_env, it: int, held_out: list[int], started: float, where: str) -> dict:
+    """A run's CSV row after iteration ``it``: the deterministic network, one episode from each training condition
+    and each scored held-out one (``held_out``: their j), and the last update's values; printed as well."""
+    M, N = agent.task.num_conditions, agent.num_samples
+    v = agent.last_update_info
+    train = evaluate_conditions(agent, make_env, list(range(M)))
+    held = evaluate_conditions(agent, make_env, [f"test:{j}" for j in held_out])
+    r = {"iteration": it, "episodes_per_condition": it * N, "env_steps": agent.num_timesteps,
+         "heldout_success": held["success_rate"], "heldout_cost": held["cost_mean"],
+         "train_success": train["success_rate"], "train_cost": train["cost_mean"],
+         "sample_success": float(np.nanmean(agent.last_samples.success)),
+         "policy_kl": v.get("train/policy_kl"), "kl": v.get("train/kl"),
+         "step_mult": v.get("train/step_mult"), "anchor_fallbacks": v.get("train/anchor_fallbacks"),
+         "controllers_kept": v.get("train/controllers_kept"), "wall_s": round(time.time() - started, 1),
+         "train_failed": failed(train, range(M)), "heldout_failed": failed(held, held_out), "machine": where}
+    print(f"  it {it:3d} ({it * N} episodes/cond): held-out {r['heldout_success']:.3f} train "
+          f"{r['train_success']:.3f} rollouts {r['sample_success']:.2f} ({r['wall_s']:.0f} s)", flush=True)
+    return r
+
+
 def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) -> Path:
     """Train one variant for ``episodes`` per condition, evaluating the network every ``eval_every`` of them (``main``
     skips a seed whose CSV is there already, before choosing its budget)."""
@@ -194,33 +225,13 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
 
     M, N = agent.task.num_conditions, agent.num_samples
     held_out = scored_held_out(env_id, make_env().unwrapped.num_test_conditions)
-    test = [f"test:{j}" for j in held_out]
-    iterations = max(1, episodes // N)
-    every = max(1, eval_every // N)
-    print(f"{env_id} {variant} seed {seed}: {iterations} iterations of {N} samples x {M} conditions ({source})",
-          flush=True)
+    print(f"{env_id} {variant} seed {seed}: {max(1, episodes // N)} iterations of {N} samples x {M} conditions "
+          f"({source})", flush=True)
     tmp = path.with_suffix(".part")
     rows: list[dict] = []
     started, where = time.time(), machine()
-    for it in range(1, iterations + 1):
-        agent.learn(iteration_steps(agent), reset_num_timesteps=False, log_interval=0)
-        if it % every and it != iterations:
-            continue
-        v = agent.last_update_info
-        train = evaluate_conditions(agent, make_env, list(range(M)))
-        held = evaluate_conditions(agent, make_env, test)
-        rows.append({"iteration": it, "episodes_per_condition": it * N, "env_steps": agent.num_timesteps,
-                     "heldout_success": held["success_rate"], "heldout_cost": held["cost_mean"],
-                     "train_success": train["success_rate"], "train_cost": train["cost_mean"],
-                     "sample_success": float(np.nanmean(agent.last_samples.success)),
-                     "policy_kl": v.get("train/policy_kl"), "kl": v.get("train/kl"),
-                     "step_mult": v.get("train/step_mult"), "anchor_fallbacks": v.get("train/anchor_fallbacks"),
-                     "controllers_kept": v.get("train/controllers_kept"), "wall_s": round(time.time() - started, 1),
-                     "train_failed": failed(train, range(M)), "heldout_failed": failed(held, held_out),
-                     "machine": where})
-        r = rows[-1]
-        print(f"  it {it:3d} ({it * N} episodes/cond): held-out {r['heldout_success']:.3f} train "
-              f"{r['train_success']:.3f} rollouts {r['sample_success']:.2f} ({r['wall_s']:.0f} s)", flush=True)
+    for it in evaluation_points(agent, episodes, eval_every):
+        rows.append(evaluation_row(agent, make_env, it, held_out, started, where))
         write_rows(tmp, rows)
     tmp.replace(path)
     print(f"wrote {path.relative_to(ROOT)} ({time.time() - started:.0f} s)", flush=True)
@@ -228,14 +239,16 @@ def run(env_id: str, variant: str, seed: int, episodes: int, eval_every: int) ->
 
 
 # ----------------------------------------------------------------------------- report
+def read_run(path: Path) -> list[dict]:
+    """The rows of one run's CSV, numbers as floats (NaN where empty) and the ``TEXT_FIELDS`` as text."""
+    with open(path) as fh:
+        return [{k: v if k in TEXT_FIELDS else float(v) if v not in ("", "None") else np.nan for k, v in row.items()}
+                for row in csv.DictReader(fh)]
+
+
 def load_runs(env_id: str, variant: str) -> dict[int, list[dict]]:
-    runs = {}
     paths = {int(p.stem.split("_seed")[1]): p for p in (OUT / env_folder_name(env_id)).glob(f"{variant}_seed*.csv")}
-    for seed in sorted(paths):  # by number: seed 10 after 9, not after 1
-        with open(paths[seed]) as fh:
-            runs[seed] = [{k: v if k in TEXT_FIELDS else float(v) if v not in ("", "None") else np.nan
-                           for k, v in row.items()} for row in csv.DictReader(fh)]
-    return runs
+    return {seed: read_run(paths[seed]) for seed in sorted(paths)}  # by number: seed 10 after 9, not after 1
 
 
 def episodes_to(rows: list[dict], threshold: float) -> float:

@@ -34,8 +34,8 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
-from bench_mdgps import FINAL_WINDOW, OUT, THRESHOLDS, load_runs, variant_agent
-from common import episode_states, iteration_steps, write_report
+from bench_mdgps import FINAL_WINDOW, OUT, THRESHOLDS, evaluation_points, load_runs, variant_agent
+from common import episode_states, write_report
 
 import envs  # noqa: F401  (registers gps/*)
 
@@ -74,11 +74,7 @@ def run(variant: str, seed: int, episodes: int, eval_every: int) -> Path:
     path = hinge_path(variant, seed)
     path.parent.mkdir(parents=True, exist_ok=True)
     started, rows = time.time(), []
-    iterations, every = max(1, episodes // N), max(1, eval_every // N)  # bench_mdgps.run's schedule
-    for it in range(1, iterations + 1):
-        agent.learn(iteration_steps(agent), reset_num_timesteps=False, log_interval=0)
-        if it % every and it != iterations:
-            continue
+    for it in evaluation_points(agent, episodes, eval_every):  # bench_mdgps.run's schedule
         rows.append([it * N, *final_angles(agent, env, conditions)])
         print(f"  {it * N} episodes/cond: " + " ".join(f"{x:.2f}" for x in rows[-1][1:]), flush=True)
         with open(path.with_suffix(".part"), "w", newline="") as fh:  # a finished run only under its own name

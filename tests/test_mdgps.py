@@ -362,6 +362,22 @@ def test_checkpoint_resumes_exactly(local, rule, history, tmp_path):
         np.testing.assert_array_equal(a.numpy(), b.numpy(), err_msg=name)
 
 
+def test_resume_with_a_raised_step_floor_continues_the_checkpoint_under_the_new_floor(tmp_path):
+    """scripts/door_recovery.py branches a run this way: the checkpoint's controllers and network are kept, the
+    constructor override replaces PILQR's floor schedule, and the next update's multipliers respect it."""
+    kwargs = {"local": "pilqr", "step_rule": "res_percent", "num_samples": 3, "seed": 5, "prior_max_samples": 6,
+              "policy_kwargs": FAST_POLICY, "conditions": [0, 1]}
+    first = MDGPS(env=gym.make("gps/DoubleIntegrator-v0"), **kwargs)
+    first.learn(2 * 3 * 100)
+    first.save_checkpoint(tmp_path / "run.zip")
+    resumed = MDGPS.resume(tmp_path / "run.zip", env=gym.make("gps/DoubleIntegrator-v0"), min_step_mult=[2.0, 3.0])
+    np.testing.assert_array_equal(resumed.controllers.K, first.controllers.K)
+    np.testing.assert_allclose(resumed.min_mult_schedule[[0, -1]], [2.0, 3.0])
+    assert np.any(first.step_mult < 2.0)  # the floor is new to this run
+    resumed.learn(2 * 3 * 100, reset_num_timesteps=False)
+    assert np.all(resumed.step_mult >= resumed.min_mult_schedule - 1e-12)
+
+
 def test_policy_kl_to_the_local_controllers_falls_over_iterations():
     """MDGPS on four Reacher targets: the S-step's KL(π ‖ p) ends far below where it starts (the step rule shrinks ε
     where the network does not realise the improvement its controllers promised), and the cost falls."""
