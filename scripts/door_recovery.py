@@ -1,4 +1,4 @@
-"""Does a Door network that has lost a training position get it back when the local step may be larger?
+"""Does a Door network that has lost a training position get it back with a larger step, other samples or more noise?
 
     python scripts/door_recovery.py --variant door_pilqr_decay_onpolicy1000_avg_deep --seed 7 --branch-at 2640
     python scripts/door_recovery.py --report    # results/mdgps_Door-v0_recovery.md
@@ -12,14 +12,16 @@ handle, may move the controllers only 0.01 of ``kl_step`` away from the network'
 A run retrains one seed of a ``bench_mdgps.py`` variant to ``--branch-at`` episodes per condition (the first
 evaluation at which its bench CSV lost the position), saves a resume checkpoint (``save_checkpoint``, under
 ``logs/door_recovery/``) and continues it to the bench's budget once per branch (``BRANCHES``): ``same`` unchanged,
-which must repeat the bench CSV (the check that the branch point is the run's), and the others with the floor of the
-step multiplier raised from there on. Each branch is evaluated as the bench evaluates (``evaluation_row``) into
+which must repeat the bench CSV (the check that the branch point is the run's), and the others changed from there
+on: the floor of the step multiplier raised, sampling from the controllers again, or a floor on their noise. Each
+branch is evaluated as the bench evaluates (``evaluation_row``) into
 ``results/mdgps/gps-Door-v0/recovery/<variant>_seed<k>_from<E>_<branch>.csv``; a finished branch is skipped.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import sys
 import time
 from pathlib import Path
@@ -39,7 +41,8 @@ from bench_mdgps import (
     variant_agent,
     write_rows,
 )
-from common import write_report
+from common import episode_states, write_report
+from mdgps_variants import VARIANTS
 
 import envs  # noqa: F401  (registers gps/*)
 from gps_agents import MDGPS
@@ -47,23 +50,54 @@ from gps_agents import MDGPS
 ENV_ID = "gps/Door-v0"
 ROOT = Path(__file__).resolve().parent.parent
 RECOVERY_DIR = OUT / "gps-Door-v0" / "recovery"
+ANGLES_DIR = RECOVERY_DIR / "angles"
 CHECKPOINTS = ROOT / "logs" / "door_recovery"
 REPORT = ROOT / "results" / "mdgps_Door-v0_recovery.md"
 BUDGET, EVAL_EVERY = 3000, 40  #: the bench's Door budget and evaluation spacing [episodes per condition]
 #: each branch's constructor overrides from the branch point on: the floor of PILQR's step multiplier raised 10x at
-#: the first time step (0.01 -> 0.1, the last step's 0.5 kept), or to the last step's 0.5 everywhere
-BRANCHES = {"same": {}, "floor01": {"min_step_mult": [0.1, 0.5]}, "floor05": {"min_step_mult": [0.5, 0.5]}}
+#: the first time step (0.01 -> 0.1, the last step's 0.5 kept), or to the last step's 0.5 everywhere; sampling from
+#: the controllers again (off-policy: their samples no longer follow the network that lost the position); and the
+#: floor variant's noise floor on the controllers (``door_pilqr_decay_onpolicy1000_avg_var``'s ``min_action_var``,
+#: more exploration to find the handle again)
+BRANCHES = {"same": {}, "floor01": {"min_step_mult": [0.1, 0.5]}, "floor05": {"min_step_mult": [0.5, 0.5]},
+            "offpolicy": {"sample_on_policy": False, "on_policy_start": 1},
+            "noise": {"min_action_var": VARIANTS["door_pilqr_decay_onpolicy1000_avg_var"]["min_action_var"]}}
 
 
 def branch_path(variant: str, seed: int, at: int, branch: str) -> Path:
     return RECOVERY_DIR / f"{variant}_seed{seed}_from{at}_{branch}.csv"
 
 
+def branch_point_angles(agent, env: gym.Env) -> list[list]:
+    """θ at x_T of one episode from each training condition, acted on by the controllers' mean (u = K_t x + k_t, on
+    the Markov state), the fitted network and the running average of its weights (the one evaluated): which of them
+    lost the position. :return: rows ``[condition, actor, θ, success]``."""
+    actors = {"controllers": None, "fitted network": False, "averaged network": True}
+    hinge, unwrapped, rows = env.unwrapped.hinge_index, env.unwrapped, []
+    for m in range(agent.task.num_conditions):
+        for actor, averaged in actors.items():
+            t = iter(range(agent.task.horizon))
+
+            def act(obs, m=m, averaged=averaged, t=t):
+                if averaged is None:
+                    step = next(t)
+                    return agent.controllers.K[m, step] @ unwrapped.state + agent.controllers.k[m, step]
+                return agent.policy.mean_actions(obs, averaged=averaged)
+
+            states, _, info = episode_states(env, m, act)
+            rows.append([m, actor, round(float(states[-1, hinge]), 4), bool(info["is_success"])])
+    return rows
+
+
+def angles_path(variant: str, seed: int, at: int) -> Path:
+    return ANGLES_DIR / f"{variant}_seed{seed}_at{at}.csv"
+
+
 def run(variant: str, seed: int, at: int, branches=tuple(BRANCHES)) -> None:
     """Train ``variant``'s ``seed`` to ``at`` episodes per condition, then continue it once per branch."""
     th.set_num_threads(1)
     todo = [b for b in branches if not branch_path(variant, seed, at, b).exists()]
-    if not todo:
+    if not todo and angles_path(variant, seed, at).exists():
         print(f"{variant} seed {seed} from {at}: every branch is on disk", flush=True)
         return
     agent, env_kwargs, _ = variant_agent(ENV_ID, variant, seed)
@@ -82,6 +116,11 @@ def run(variant: str, seed: int, at: int, branches=tuple(BRANCHES)) -> None:
         checkpoint.parent.mkdir(parents=True, exist_ok=True)
         agent.save_checkpoint(checkpoint)
         print(f"trained to {at} episodes per condition ({time.time() - started:.0f} s): {checkpoint}", flush=True)
+    if not angles_path(variant, seed, at).exists():
+        rows = branch_point_angles(MDGPS.resume(checkpoint, env=make_env()), make_env())
+        angles_path(variant, seed, at).parent.mkdir(parents=True, exist_ok=True)
+        with open(angles_path(variant, seed, at), "w", newline="") as fh:
+            csv.writer(fh).writerows([["condition", "actor", "theta", "success"], *rows])
     held_out = scored_held_out(ENV_ID, make_env().unwrapped.num_test_conditions)
     for branch in todo:
         resumed = MDGPS.resume(checkpoint, env=make_env(), **BRANCHES[branch])
@@ -96,6 +135,15 @@ def run(variant: str, seed: int, at: int, branches=tuple(BRANCHES)) -> None:
 
 
 # ----------------------------------------------------------------------------- report
+def branch_runs() -> list[tuple[str, str, str, str, Path]]:
+    """(variant, seed, ``from<E>``, branch, path) of every branch CSV on disk."""
+    runs = []
+    for path in RECOVERY_DIR.glob("*.csv"):
+        variant, rest = path.stem.split("_seed")
+        runs.append((variant, *rest.split("_", 2), path))
+    return runs
+
+
 def summary(rows: list[dict], bench: dict[int, dict]) -> dict:
     """What a branch shows: evaluations with every training position open, the first one that has them all, the
     final (last 3) success rates, and how many evaluations repeat the bench CSV's success rates."""
@@ -111,7 +159,7 @@ def summary(rows: list[dict], bench: dict[int, dict]) -> dict:
 
 
 def report() -> None:
-    lines = ["# Door: does a lost training position come back with a larger step? (`scripts/door_recovery.py`)", "",
+    lines = ["# Door: does a lost training position come back? (`scripts/door_recovery.py`)", "",
              "Made by `scripts/door_recovery.py --report` (its docstring has the method) from the branch CSVs under "
              "`results/mdgps/gps-Door-v0/recovery/`. Each run is a bench seed retrained to the first evaluation at "
              "which it had lost a training position and continued to 3000 episodes per condition once per branch. "
@@ -120,14 +168,27 @@ def report() -> None:
              "evaluations whose success rates equal the bench CSV's.", "",
              "| variant | seed | from | branch | all open | first all open | final training | final held-out | "
              "repeats bench |", "|---|---|---|---|---|---|---|---|---|"]
-    for path in sorted(RECOVERY_DIR.glob("*.csv")):
-        variant, rest = path.stem.split("_seed")
-        seed, at, branch = rest.split("_", 2)
+    order = list(BRANCHES)
+    for variant, seed, at, branch, path in sorted(branch_runs(), key=lambda r: (r[0], int(r[1]), r[2], order.index(r[3])
+                                                                                 if r[3] in order else len(order))):
         s = summary(read_run(path), {int(r["episodes_per_condition"]): r
                                          for r in load_runs(ENV_ID, variant).get(int(seed), [])})
         lines.append(f"| {variant} | {seed} | {at[4:]} | {branch} {BRANCHES.get(branch, '')} | {s['all_open']} of "
                      f"{s['evaluations']} | {s['first_all_open'] or 'never'} | {s['final_train'] * 4:.2f}/4 | "
                      f"{s['final_held_out'] * 9:.2f}/9 | {s['same']} of {s['evaluations']} |")
+    lines += ["", "At the branch point (the checkpoint): θ at x_T from each training position, one deterministic episode "
+              "of the controllers' mean, the fitted network and the averaged network (the one evaluated); a failure is "
+              "marked ✗.", "", "| variant | seed | at | " + " | ".join(f"position {m}" for m in range(4)) + " |",
+              "|---|---|---|" + "---|" * 4]
+    for path in sorted(ANGLES_DIR.glob("*.csv"), key=lambda q: (q.stem.split("_seed")[0], int(q.stem.split("_seed")[1]
+                                                                                              .split("_")[0]))):
+        variant, rest = path.stem.split("_seed")
+        seed, at = rest.split("_at")
+        with open(path) as fh:
+            rows = list(csv.DictReader(fh))
+        cells = [" / ".join(f"{r['actor'].split()[0]} {float(r['theta']):.2f}{'' if r['success'] == 'True' else ' ✗'}"
+                            for r in rows if int(r["condition"]) == m) for m in range(4)]
+        lines.append(f"| {variant} | {seed} | {at} | " + " | ".join(cells) + " |")
     write_report(REPORT, "\n".join(lines) + "\n")
     print(f"wrote {REPORT}")
 

@@ -32,7 +32,17 @@ def test_report_reads_every_branch_csv(tmp_path, monkeypatch):
         rows = [{**row(e, train, 8 / 9), "iteration": e / 20} for e in (2680, 2720, 2760)]
         bench_mdgps.write_rows(door_recovery.branch_path("v", 7, 2640, branch),
                                [{k: r.get(k, "") for k in bench_mdgps.FIELDS} for r in rows])
+    monkeypatch.setattr(door_recovery, "ANGLES_DIR", tmp_path / "angles")
+    (tmp_path / "angles").mkdir()
+    angles = ["condition,actor,theta,success"] + [f"{m},{actor},{-0.2 if m == 1 and actor != 'controllers' else -1.3},"
+                                                  f"{not (m == 1 and actor != 'controllers')}"
+                                                  for m in range(4) for actor in ("controllers", "fitted network",
+                                                                                  "averaged network")]
+    door_recovery.angles_path("v", 7, 2640).write_text("\n".join(angles) + "\n")
     door_recovery.report()
     text = (tmp_path / "report.md").read_text()
+    # position 1 lost by the networks only: their cells carry the failure mark, the controllers' does not
+    assert "| v | 7 | 2640 | controllers -1.30 / fitted -1.30 / averaged -1.30 | controllers -1.30 / fitted -0.20 ✗ / " \
+           "averaged -0.20 ✗ |" in text
     assert "| v | 7 | 2640 | same {} | 0 of 3 | never | 3.00/4 | 8.00/9 | 1 of 3 |" in text
     assert "| v | 7 | 2640 | floor05 {'min_step_mult': [0.5, 0.5]} | 3 of 3 | 2680 | 4.00/4 | 8.00/9 | 0 of 3 |" in text
