@@ -73,9 +73,11 @@ HELD_OUT = {"gps/Insertion2D-v0": [0, 1, 2, 3, 4]}
 REPORTS = {"gps/Reacher-v0": "mdgps"}
 #: the held-out success of episodes-to-threshold per env (the issue's targets; others 0.9)
 THRESHOLDS = {"gps/Insertion2D-v0": 0.8, "gps/Door-v0": 0.8}
+#: a run's CSV columns; anchor_fallbacks and controllers_kept are per iteration, recalled_total the (condition,
+#: iteration) pairs sampled from ``recall_lost``'s memory so far (empty without it)
 FIELDS = ["iteration", "episodes_per_condition", "env_steps", "heldout_success", "heldout_cost", "train_success",
           "train_cost", "sample_success", "policy_kl", "kl", "step_mult", "anchor_fallbacks", "controllers_kept",
-          "wall_s", "train_failed", "heldout_failed", "machine"]  # anchor_fallbacks, controllers_kept: per iteration
+          "wall_s", "train_failed", "heldout_failed", "machine", "recalled_total"]
 #: the conditions the network failed at an evaluation, space-separated (training indices, test:j's j), and the machine
 #: that ran it (:func:`machine`); these three and the two above are absent from older runs
 TEXT_FIELDS = ("train_failed", "heldout_failed", "machine")
@@ -207,7 +209,8 @@ def evaluation_row(agent, make_env, it: int, held_out: list[int], started: float
          "policy_kl": v.get("train/policy_kl"), "kl": v.get("train/kl"),
          "step_mult": v.get("train/step_mult"), "anchor_fallbacks": v.get("train/anchor_fallbacks"),
          "controllers_kept": v.get("train/controllers_kept"), "wall_s": round(time.time() - started, 1),
-         "train_failed": failed(train, range(M)), "heldout_failed": failed(held, held_out), "machine": where}
+         "train_failed": failed(train, range(M)), "heldout_failed": failed(held, held_out), "machine": where,
+         "recalled_total": v.get("train/recalled_total")}
     print(f"  it {it:3d} ({it * N} episodes/cond): held-out {r['heldout_success']:.3f} train "
           f"{r['train_success']:.3f} rollouts {r['sample_success']:.2f} ({r['wall_s']:.0f} s)", flush=True)
     return r

@@ -220,3 +220,9 @@ VARIANTS["door_pilqr_decay_onpolicy1000_avg_var"] = {**VARIANTS["door_pilqr_deca
 #: network lands about 0.2 rad short of its controllers' −1.2; aiming deeper leaves that margin
 VARIANTS["door_pilqr_decay_onpolicy1000_avg_deep"] = {**VARIANTS["door_pilqr_decay_onpolicy1000_avg"],
                                                       "env_kwargs": {"hinge_target": -1.5}}
+#: and sampling a training position the network has lost (its noise-free sample fails) from the last controllers
+#: under which it was solved (recall_lost): branches of seeds 7 and 10 where they lost position 1
+#: (scripts/door_recovery.py) showed the controllers failing it too, and a larger step, off-policy samples from those
+#: controllers or more noise not bringing it back reliably
+VARIANTS["door_pilqr_decay_onpolicy1000_avg_deep_recall"] = {**VARIANTS["door_pilqr_decay_onpolicy1000_avg_deep"],
+                                                             "recall_lost": True}

@@ -6,7 +6,8 @@ Chebotar et al. 2017) and ``AlgorithmPIGPS`` (``local="pi2"``, Chebotar et al. 2
 One iteration:
 
 1. N episodes per condition from the local controllers (off-policy, the default) or, from the second iteration
-   on (``on_policy_start``: a later one), from the network (``sample_on_policy``);
+   on (``on_policy_start``: a later one), from the network (``sample_on_policy``; with ``recall_lost``, a condition
+   the network has lost from the controllers it was last solved under, :mod:`gps_agents.algorithms.mdgps_recall`);
 2. (``lqr_flm``, ``pilqr``) the cost's quadratic expansion and the dynamics fit with the GMM prior, as LQRFLM;
 3. the policy linearisation π̄ per condition (:mod:`gps_agents.policy_linearization`). In the first iteration,
    before the network has been taught anything, π̄ is the initial controllers themselves (the original first
@@ -39,6 +40,7 @@ from gps_agents.algorithms.local_base import LocalControllerAlgorithm
 from gps_agents.algorithms.lqr_flm import LQRFLM, dynamics_hyperparameters
 from gps_agents.algorithms.mdgps_c_steps import MDGPSCSteps
 from gps_agents.algorithms.mdgps_network import MDGPSNetworkFit, anchor_with_policy_noise
+from gps_agents.algorithms.mdgps_recall import MDGPSRecall
 from gps_agents.algorithms.mdgps_step_rule import MDGPSStepRule
 from gps_agents.algorithms.pilqr import horizon_schedule, schedule_value
 from gps_agents.algorithms.s_step_history import StateHistory
@@ -64,7 +66,7 @@ LOCAL_DEFAULTS = {
 }
 
 
-class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, LQRFLM):
+class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
     """MDGPS: a Gaussian MLP policy taught by KL-bounded local controller updates.
 
     :param policy: ``"GaussianMLPPolicy"`` (alias ``"MlpPolicy"``); its settings (``net_arch``, ``iterations``,
@@ -98,6 +100,10 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, LQRFLM):
         9 held-out positions since 560 began to lose them at 1760. Measured with a floor there (13 seeds,
         results/mdgps_Door-v0.md): 10 seeds meet the Door target against 9, but as few late evaluations do (239
         against 250 of 325), so it is not the fix it was aimed at.
+    :param recall_lost: with ``sample_on_policy``, draw each condition's first sample without noise, and sample a
+        training condition the network has lost (that sample fails) from the last controllers under which the network
+        solved it, every other iteration until it is back (:mod:`gps_agents.algorithms.mdgps_recall`); needs an env
+        with ``info["is_success"]``. Measured on Door (2 seeds), it lost more training positions than without.
     :param s_step_history: how many iterations' sampled states the S-step fits the network at, this one included
         (default 1, the original's). The earlier states are given the new controllers' actions and precisions
         (:mod:`gps_agents.algorithms.s_step_history`), so the fit sees more states and a set that changes less
@@ -164,6 +170,7 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, LQRFLM):
         sample_on_policy: bool = False,
         on_policy_start: int = 1,
         min_action_var: float | None = None,
+        recall_lost: bool = False,
         s_step_history: int = 1,
         policy_prior: str | None = "gmm",
         policy_prior_max_samples: int = 20,
@@ -219,6 +226,9 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, LQRFLM):
         if on_policy_start != 1 and not sample_on_policy:
             raise ValueError("on_policy_start only applies with sample_on_policy=True; set that too, or leave "
                              "on_policy_start at 1.")
+        if recall_lost and not sample_on_policy:
+            raise ValueError("recall_lost only applies with sample_on_policy=True (off-policy samples come from the "
+                             "controllers already); set that too, or leave recall_lost off.")
         if min_action_var is not None and not np.all(np.asarray(min_action_var, dtype=np.float64) > 0):
             raise ValueError(f"min_action_var must be positive variances (one, or one per action) or None, got "
                              f"{min_action_var}.")
@@ -230,7 +240,7 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, LQRFLM):
             "max_mult": float(max_mult), "step_rule": d["step_rule"], "sample_on_policy": bool(sample_on_policy),
             "on_policy_start": int(on_policy_start),
             "min_action_var": None if min_action_var is None else np.asarray(min_action_var, dtype=np.float64).tolist(),
-            "s_step_history": StateHistory(s_step_history).iterations,
+            "recall_lost": bool(recall_lost), "s_step_history": StateHistory(s_step_history).iterations,
             "policy_prior": policy_prior, "policy_prior_max_samples": int(policy_prior_max_samples),
             "policy_prior_strength": float(policy_prior_strength), "policy_sample_mode": policy_sample_mode,
             "linearization_regularization": float(linearization_regularization),
@@ -264,6 +274,7 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, LQRFLM):
             self.eta = np.full((M, T) if h["cons_per_step"] else (M,), h["initial_eta"])
             self.step_mult = np.ones((M, T))
         self._setup_network_fit(h["s_step_history"])
+        self._setup_recall()
         self.prev_anchor: LinearGaussianController | None = None
         # laplace/mc: the total costs (M, N) of the samples the last step used, and the conditions it kept
         self.prev_mc: np.ndarray | float | None = None
@@ -286,6 +297,8 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, LQRFLM):
         def act_policy(cond: np.ndarray, t: int, x: np.ndarray, obs: np.ndarray, eps: np.ndarray) -> np.ndarray:
             return policy.mean_actions(obs) + std * eps
 
+        if self.hyper.get("recall_lost"):  # GPS, a subclass, has no recall
+            return self._recall_actions(act_policy), self._recall_noise(noise)
         return act_policy, noise
 
     # ------------------------------------------------------------------ update
@@ -297,8 +310,8 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, LQRFLM):
         dynamics = self._fit_all(samples) if model else None
         fitted = time.perf_counter()
         anchor = self.linearize(samples) if self.iteration > 0 else self.controllers
-        sampler = anchor_with_policy_noise(anchor, self.policy.variance.numpy()) if self._on_policy_now \
-            else self.controllers
+        sampler = self._recall_sampler(anchor_with_policy_noise(anchor, self.policy.variance.numpy())) \
+            if self._on_policy_now else self.controllers
         linearized = time.perf_counter()
         values: dict[str, float] = {}
         if self.prev_anchor is not None and h["step_rule"] in ("laplace", "mc"):
@@ -310,6 +323,8 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, LQRFLM):
         c_done = time.perf_counter()
         values.update(c_values)
         values.update(self._s_step(samples, new))
+        if h["recall_lost"] and self._on_policy_now:
+            values.update(self._recall_after_update(samples, new))
         if h["step_rule"] in ("laplace", "mc"):  # what the next iteration's step rule compares with
             self.prev_anchor, self.prev_controllers, self.prev_fit = anchor, new, (dynamics, cost)
             self.prev_mc, self.prev_kept = samples.total_cost(), kept
@@ -327,6 +342,8 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, LQRFLM):
             arrays["prev_mc"] = np.array(self.prev_mc)
             arrays["prev_kept"] = self.prev_kept.copy()
         arrays.update(self.state_history.arrays())
+        if self.hyper.get("recall_lost"):  # GPS, a subclass, has no recall
+            arrays.update(self._recall_arrays())
         for m, prior in enumerate(self.policy_priors or []):
             arrays.update({f"policy_prior{m}/{name}": a for name, a in prior.state_arrays().items()})
         return arrays
@@ -339,6 +356,7 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, LQRFLM):
             self.prev_mc = arrays["prev_mc"] if np.ndim(arrays["prev_mc"]) else float(arrays["prev_mc"])
             self.prev_kept = np.asarray(arrays.get("prev_kept", self.prev_kept), dtype=bool)
         self.state_history.load_arrays(arrays)
+        self._load_recall_arrays(arrays)
         for m, prior in enumerate(self.policy_priors or []):
             prefix = f"policy_prior{m}/"
             prior.load_state_arrays({k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)})
