@@ -226,3 +226,8 @@ VARIANTS["door_pilqr_decay_onpolicy1000_avg_deep"] = {**VARIANTS["door_pilqr_dec
 #: controllers or more noise not bringing it back reliably
 VARIANTS["door_pilqr_decay_onpolicy1000_avg_deep_recall"] = {**VARIANTS["door_pilqr_decay_onpolicy1000_avg_deep"],
                                                              "recall_lost": True}
+#: and with the C-step following the averaged network (follow_average: the linearisation and the on-policy samples use
+#: the running average of the weights, the network evaluated, instead of the last fit): the recall runs' probe showed
+#: the last fit failing positions the average still opens, so the teacher followed a network that is never evaluated
+VARIANTS["door_pilqr_decay_onpolicy1000_avg_deep_follow"] = {**VARIANTS["door_pilqr_decay_onpolicy1000_avg_deep"],
+                                                             "follow_average": True}

@@ -378,6 +378,22 @@ def test_resume_with_a_raised_step_floor_continues_the_checkpoint_under_the_new_
     assert np.all(resumed.step_mult >= resumed.min_mult_schedule - 1e-12)
 
 
+def test_follow_average_anchors_and_samples_with_the_averaged_network():
+    kwargs = {"num_samples": 3, "seed": 5, "prior_max_samples": 6, "conditions": [0, 1], "sample_on_policy": True,
+              "policy_kwargs": {**FAST_POLICY, "average_rate": 0.3}}
+    agent = MDGPS(env=gym.make("gps/DoubleIntegrator-v0"), follow_average=True, **kwargs)
+    agent.learn(3 * 2 * 3 * 100)  # three fits: the average and the last fit differ
+    obs = agent.last_samples.obs
+    np.testing.assert_array_equal(agent._followed_actions(obs), agent.policy.mean_actions(obs, averaged=True))
+    assert not np.allclose(agent.policy.mean_actions(obs, averaged=True), agent.policy.mean_actions(obs), atol=1e-6)
+    act, _ = agent._exploration()
+    cond, eps = np.array([0, 1]), np.zeros((2, agent.task.action_dim))
+    np.testing.assert_allclose(act(cond, 0, None, obs[:2, 0, 0], eps), agent.policy.mean_actions(obs[:2, 0, 0],
+                                                                                                averaged=True))
+    with pytest.raises(ValueError, match="follow_average follows the running average"):
+        MDGPS(env=gym.make("gps/DoubleIntegrator-v0"), follow_average=True, policy_kwargs=FAST_POLICY)
+
+
 def test_policy_kl_to_the_local_controllers_falls_over_iterations():
     """MDGPS on four Reacher targets: the S-step's KL(π ‖ p) ends far below where it starts (the step rule shrinks ε
     where the network does not realise the improvement its controllers promised), and the cost falls."""

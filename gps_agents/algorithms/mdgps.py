@@ -104,6 +104,9 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
         training condition the network has lost (that sample fails) from the last controllers under which the network
         solved it, every other iteration until it is back (:mod:`gps_agents.algorithms.mdgps_recall`); needs an env
         with ``info["is_success"]``. Measured on Door (2 seeds), it lost more training positions than without.
+    :param follow_average: with ``policy_kwargs={"average_rate": ...}``, the C-step's anchor (the linearisation π̄)
+        and on-policy samples use the running average of the network's weights, the network ``predict`` acts with,
+        instead of the last fit; the S-step still fits the last fit, which the average then follows.
     :param s_step_history: how many iterations' sampled states the S-step fits the network at, this one included
         (default 1, the original's). The earlier states are given the new controllers' actions and precisions
         (:mod:`gps_agents.algorithms.s_step_history`), so the fit sees more states and a set that changes less
@@ -171,6 +174,7 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
         on_policy_start: int = 1,
         min_action_var: float | None = None,
         recall_lost: bool = False,
+        follow_average: bool = False,
         s_step_history: int = 1,
         policy_prior: str | None = "gmm",
         policy_prior_max_samples: int = 20,
@@ -229,6 +233,9 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
         if recall_lost and not sample_on_policy:
             raise ValueError("recall_lost only applies with sample_on_policy=True (off-policy samples come from the "
                              "controllers already); set that too, or leave recall_lost off.")
+        if follow_average and not (policy_kwargs or {}).get("average_rate"):
+            raise ValueError("follow_average follows the running average of the network's weights; give "
+                             "policy_kwargs={'average_rate': ...} too, or leave follow_average off.")
         if min_action_var is not None and not np.all(np.asarray(min_action_var, dtype=np.float64) > 0):
             raise ValueError(f"min_action_var must be positive variances (one, or one per action) or None, got "
                              f"{min_action_var}.")
@@ -240,7 +247,8 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
             "max_mult": float(max_mult), "step_rule": d["step_rule"], "sample_on_policy": bool(sample_on_policy),
             "on_policy_start": int(on_policy_start),
             "min_action_var": None if min_action_var is None else np.asarray(min_action_var, dtype=np.float64).tolist(),
-            "recall_lost": bool(recall_lost), "s_step_history": StateHistory(s_step_history).iterations,
+            "recall_lost": bool(recall_lost), "follow_average": bool(follow_average),
+            "s_step_history": StateHistory(s_step_history).iterations,
             "policy_prior": policy_prior, "policy_prior_max_samples": int(policy_prior_max_samples),
             "policy_prior_strength": float(policy_prior_strength), "policy_sample_mode": policy_sample_mode,
             "linearization_regularization": float(linearization_regularization),
@@ -292,10 +300,10 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
         act, noise = super()._exploration()
         if not self._on_policy_now:
             return act, noise
-        policy, std = self.policy, self.policy.std
+        followed, std = self._followed_actions, self.policy.std
 
         def act_policy(cond: np.ndarray, t: int, x: np.ndarray, obs: np.ndarray, eps: np.ndarray) -> np.ndarray:
-            return policy.mean_actions(obs) + std * eps
+            return followed(obs) + std * eps
 
         if self.hyper.get("recall_lost"):  # GPS, a subclass, has no recall
             return self._recall_actions(act_policy), self._recall_noise(noise)

@@ -31,6 +31,11 @@ class MDGPSNetworkFit:
                                                  h["prior_em_iterations"], h["prior_max_points"],
                                                  h["policy_sample_mode"]) for m in range(self.task.num_conditions)]
 
+    def _followed_actions(self, obs: np.ndarray) -> np.ndarray:
+        """The mean actions of the network the C-step follows: the fitted one, or with ``follow_average`` the running
+        average of its weights (the one ``predict`` acts with)."""
+        return self.policy.mean_actions(obs, averaged=bool(self.hyper.get("follow_average")))
+
     def linearize(self, samples: TrajectorySamples, add_samples: bool = True) -> LinearGaussianController:
         """π̄ of every condition around its samples ``(M, T, ...)`` (updating the policy priors).
 
@@ -38,16 +43,16 @@ class MDGPSNetworkFit:
         :param add_samples: add them to the priors' windows; ``False`` re-evaluates the network on the windows only
             (a further linearisation around samples already added).
         """
-        mean = self.policy.mean_actions(samples.obs)
+        mean = self._followed_actions(samples.obs)
         var = self.policy.variance.numpy()
         out = []
         for m in range(self.task.num_conditions):
             prior = None
             if self.policy_priors is not None:
                 if add_samples:
-                    self.policy_priors[m].update_policy(samples.X[m], samples.obs[m], self.policy.mean_actions)
+                    self.policy_priors[m].update_policy(samples.X[m], samples.obs[m], self._followed_actions)
                 else:
-                    self.policy_priors[m].refresh(self.policy.mean_actions)
+                    self.policy_priors[m].refresh(self._followed_actions)
                 prior = self.policy_priors[m].eval(samples.X[m], mean[m])
             out.append(linearize_policy(samples.X[m], mean[m], var, prior, self.hyper["linearization_regularization"]))
         return stack_controllers(out)
