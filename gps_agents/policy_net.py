@@ -95,7 +95,8 @@ class GaussianMLPPolicy(BasePolicy):
     :param average_rate: keep a running average of the weights over the fits, θ̄ ← (1 − r) θ̄ + r θ after each fit
         (the first fit is copied), and act with it in ``predict``; ``None`` (the default, and the original) acts with
         the weights of the last fit. Training uses the fitted weights either way (:meth:`mean_actions`: on-policy
-        sampling, the linearisation, the KLs), so it runs exactly as without; only the policy handed out differs. Why:
+        sampling, the linearisation, the KLs), so it runs exactly as without; only the policy handed out differs
+        (unless ``MDGPS(follow_average=True)`` makes the sampling and the linearisation use the average). Why:
         each fit is to one iteration's fresh samples and new targets, and on Door the deterministic network fitted
         last swings by one or two positions from one evaluation to the next (results/mdgps_Door-v0.md); averaging
         the iterates (Polyak & Juditsky 1992) is the classical way to take the noise out of a stochastic
