@@ -229,5 +229,6 @@ VARIANTS["door_pilqr_decay_onpolicy1000_avg_deep_recall"] = {**VARIANTS["door_pi
 #: and with the C-step following the averaged network (follow_average: the linearisation and the on-policy samples use
 #: the running average of the weights, the network evaluated, instead of the last fit): the recall runs' probe showed
 #: the last fit failing positions the average still opens, so the teacher followed a network that is never evaluated
+#: (seeds 7 and 10: it hardly learns, at most 1 of 4 training positions in 3000 episodes per condition)
 VARIANTS["door_pilqr_decay_onpolicy1000_avg_deep_follow"] = {**VARIANTS["door_pilqr_decay_onpolicy1000_avg_deep"],
                                                              "follow_average": True}

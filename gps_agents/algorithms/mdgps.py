@@ -106,7 +106,9 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
         with ``info["is_success"]``. Measured on Door (2 seeds), it lost more training positions than without.
     :param follow_average: with ``policy_kwargs={"average_rate": ...}``, the C-step's anchor (the linearisation π̄)
         and on-policy samples use the running average of the network's weights, the network ``predict`` acts with,
-        instead of the last fit; the S-step still fits the last fit, which the average then follows.
+        instead of the last fit; the S-step still fits the last fit, which the average then follows. Measured on Door
+        (2 seeds, results/mdgps_Door-v0.md): learning stalls, at most 1 of 4 training positions in 3000 episodes per
+        condition against 4 of 4 by 960 without.
     :param s_step_history: how many iterations' sampled states the S-step fits the network at, this one included
         (default 1, the original's). The earlier states are given the new controllers' actions and precisions
         (:mod:`gps_agents.algorithms.s_step_history`), so the fit sees more states and a set that changes less
