@@ -72,7 +72,7 @@ gps/Insertion2D-v0:
 # a floor on the controllers' noise) 10 of 13 seeds meet it, with as many late evaluations meeting it as without.
 # Aiming the door deeper (door_pilqr_decay_onpolicy1000_avg_deep: --env-kwargs hinge_target:-1.5) 8 of 13 meet it at
 # the end, 13 of 13 with the evaluation of least training cost (EvalCallback's best model on the training conditions,
-# the best_model.zip train.py saves: with --eval-freq 16000 it keeps the same one, checked on seeds 6, 7, 8 and 10).
+# the best_model.zip train.py saves: with --eval-freq 16000 it keeps the same one, checked on seeds 6-10).
 gps/Door-v0:
   <<: *mdgps-defaults
   n_timesteps: 40000            # 20 iterations of 5 x 4 x 100 (lqr_flm)
