@@ -135,13 +135,19 @@ def run(variant: str, seed: int, at: int, branches=tuple(BRANCHES)) -> None:
 
 
 # ----------------------------------------------------------------------------- report
-def branch_runs() -> list[tuple[str, str, str, str, Path]]:
-    """(variant, seed, ``from<E>``, branch, path) of every branch CSV on disk."""
-    runs = []
-    for path in RECOVERY_DIR.glob("*.csv"):
-        variant, rest = path.stem.split("_seed")
-        runs.append((variant, *rest.split("_", 2), path))
-    return runs
+def parse_stem(path: Path) -> tuple[str, int, str]:
+    """(variant, seed, the rest) of a ``<variant>_seed<k>_<rest>.csv`` written here."""
+    variant, rest = path.stem.split("_seed")
+    seed, tail = rest.split("_", 1)
+    return variant, int(seed), tail
+
+
+def branch_runs() -> list[tuple[str, int, str, str, Path]]:
+    """(variant, seed, ``from<E>``, branch, path) of every branch CSV on disk, in the report's order."""
+    order = list(BRANCHES)
+    runs = [(variant, seed, *tail.split("_", 1), path)
+            for path in RECOVERY_DIR.glob("*.csv") for variant, seed, tail in [parse_stem(path)]]
+    return sorted(runs, key=lambda r: (r[0], r[1], r[2], order.index(r[3]) if r[3] in order else len(order)))
 
 
 def summary(rows: list[dict], bench: dict[int, dict]) -> dict:
@@ -168,11 +174,9 @@ def report() -> None:
              "evaluations whose success rates equal the bench CSV's.", "",
              "| variant | seed | from | branch | all open | first all open | final training | final held-out | "
              "repeats bench |", "|---|---|---|---|---|---|---|---|---|"]
-    order = list(BRANCHES)
-    for variant, seed, at, branch, path in sorted(branch_runs(), key=lambda r: (r[0], int(r[1]), r[2], order.index(r[3])
-                                                                                 if r[3] in order else len(order))):
+    for variant, seed, at, branch, path in branch_runs():
         s = summary(read_run(path), {int(r["episodes_per_condition"]): r
-                                         for r in load_runs(ENV_ID, variant).get(int(seed), [])})
+                                     for r in load_runs(ENV_ID, variant).get(seed, [])})
         lines.append(f"| {variant} | {seed} | {at[4:]} | {branch} {BRANCHES.get(branch, '')} | {s['all_open']} of "
                      f"{s['evaluations']} | {s['first_all_open'] or 'never'} | {s['final_train'] * 4:.2f}/4 | "
                      f"{s['final_held_out'] * 9:.2f}/9 | {s['same']} of {s['evaluations']} |")
@@ -180,15 +184,13 @@ def report() -> None:
               "of the controllers' mean, the fitted network and the averaged network (the one evaluated); a failure is "
               "marked ✗.", "", "| variant | seed | at | " + " | ".join(f"position {m}" for m in range(4)) + " |",
               "|---|---|---|" + "---|" * 4]
-    for path in sorted(ANGLES_DIR.glob("*.csv"), key=lambda q: (q.stem.split("_seed")[0], int(q.stem.split("_seed")[1]
-                                                                                              .split("_")[0]))):
-        variant, rest = path.stem.split("_seed")
-        seed, at = rest.split("_at")
+    for path in sorted(ANGLES_DIR.glob("*.csv"), key=parse_stem):
+        variant, seed, at = parse_stem(path)
         with open(path) as fh:
             rows = list(csv.DictReader(fh))
         cells = [" / ".join(f"{r['actor'].split()[0]} {float(r['theta']):.2f}{'' if r['success'] == 'True' else ' ✗'}"
                             for r in rows if int(r["condition"]) == m) for m in range(4)]
-        lines.append(f"| {variant} | {seed} | {at} | " + " | ".join(cells) + " |")
+        lines.append(f"| {variant} | {seed} | {at[2:]} | " + " | ".join(cells) + " |")
     write_report(REPORT, "\n".join(lines) + "\n")
     print(f"wrote {REPORT}")
 

@@ -307,7 +307,7 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
         def act_policy(cond: np.ndarray, t: int, x: np.ndarray, obs: np.ndarray, eps: np.ndarray) -> np.ndarray:
             return followed(obs) + std * eps
 
-        if self.hyper.get("recall_lost"):  # GPS, a subclass, has no recall
+        if self._recall_on:
             return self._recall_actions(act_policy), self._recall_noise(noise)
         return act_policy, noise
 
@@ -333,7 +333,7 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
         c_done = time.perf_counter()
         values.update(c_values)
         values.update(self._s_step(samples, new))
-        if h["recall_lost"] and self._on_policy_now:
+        if self._recall_on and self._on_policy_now:
             values.update(self._recall_after_update(samples, new))
         if h["step_rule"] in ("laplace", "mc"):  # what the next iteration's step rule compares with
             self.prev_anchor, self.prev_controllers, self.prev_fit = anchor, new, (dynamics, cost)
@@ -352,7 +352,7 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
             arrays["prev_mc"] = np.array(self.prev_mc)
             arrays["prev_kept"] = self.prev_kept.copy()
         arrays.update(self.state_history.arrays())
-        if self.hyper.get("recall_lost"):  # GPS, a subclass, has no recall
+        if self._recall_on:
             arrays.update(self._recall_arrays())
         for m, prior in enumerate(self.policy_priors or []):
             arrays.update({f"policy_prior{m}/{name}": a for name, a in prior.state_arrays().items()})

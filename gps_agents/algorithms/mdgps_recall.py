@@ -69,6 +69,11 @@ class MDGPSRecall:
         self.recalling = np.zeros(M, dtype=bool)  # the conditions the coming iteration samples from the memory
         self.recalled_total = 0  # (condition, iteration) pairs sampled from the memory so far
 
+    @property
+    def _recall_on(self) -> bool:
+        """Whether the rule runs: ``recall_lost`` (GPS, an MDGPS subclass with hyperparameters of its own, has none)."""
+        return bool(self.hyper.get("recall_lost"))
+
     def _recall_noise(self, noise: np.ndarray) -> np.ndarray:
         """The iteration's standard-normal noise ``(M, N, T, dU)`` with the probe sample's set to zero."""
         noise = np.array(noise)
