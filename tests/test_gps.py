@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import yaml
 from helpers_random import random_controller, random_spd
+from resume_helpers import reference_and_resumed
 from test_mdgps import FAST_POLICY, linear_problem
 
 import envs  # noqa: F401
@@ -267,14 +268,7 @@ def test_s_step_history_fits_earlier_states_with_the_samplers_actions_and_their_
 def test_checkpoint_resumes_exactly(method, history, tmp_path):
     kwargs = {"method": method, "num_samples": 3, "seed": 5, "prior_max_samples": 6, "policy_kwargs": FAST_POLICY,
               "conditions": [0, 1], "s_step_history": history}
-    steps = 2 * 3 * 100
-    reference = GPS(env=di_env(), **kwargs)
-    reference.learn(4 * steps)
-    first = GPS(env=di_env(), **kwargs)
-    first.learn(2 * steps)
-    first.save_checkpoint(tmp_path / "run.zip")
-    resumed = GPS.resume(tmp_path / "run.zip", env=di_env())
-    resumed.learn(2 * steps, reset_num_timesteps=False)
+    reference, resumed = reference_and_resumed(GPS, di_env, kwargs, 2 * 3 * 100, tmp_path)
     np.testing.assert_array_equal(resumed.controllers.K, reference.controllers.K)
     for name in ("policy_dual", "lambda_k", "step_mult", "eta"):
         np.testing.assert_array_equal(getattr(resumed, name), getattr(reference, name), err_msg=name)

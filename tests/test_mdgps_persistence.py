@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from resume_helpers import reference_and_resumed
 
 import envs  # noqa: F401
 from gps_agents import MDGPS
@@ -70,14 +71,8 @@ def test_pickled_content_in_a_saved_mdgps_is_refused(tmp_path):
 def test_checkpoint_resumes_exactly(local, rule, history, tmp_path):
     kwargs = {"local": local, "step_rule": rule, "num_samples": 3, "seed": 5, "prior_max_samples": 6,
               "policy_kwargs": FAST_POLICY, "conditions": [0, 1], "s_step_history": history}
-    steps = 2 * 3 * 100
-    reference = MDGPS(env=gym.make("gps/DoubleIntegrator-v0"), **kwargs)
-    reference.learn(4 * steps)
-    first = MDGPS(env=gym.make("gps/DoubleIntegrator-v0"), **kwargs)
-    first.learn(2 * steps)
-    first.save_checkpoint(tmp_path / "run.zip")
-    resumed = MDGPS.resume(tmp_path / "run.zip", env=gym.make("gps/DoubleIntegrator-v0"))
-    resumed.learn(2 * steps, reset_num_timesteps=False)
+    reference, resumed = reference_and_resumed(MDGPS, lambda: gym.make("gps/DoubleIntegrator-v0"), kwargs,
+                                               2 * 3 * 100, tmp_path)
     np.testing.assert_array_equal(resumed.controllers.K, reference.controllers.K)
     np.testing.assert_array_equal(resumed.step_mult, reference.step_mult)
     for (name, a), b in zip(reference.policy.state_dict().items(), resumed.policy.state_dict().values(), strict=True):

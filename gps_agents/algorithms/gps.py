@@ -44,7 +44,7 @@ import torch as th
 from stable_baselines3.common.vec_env import VecEnv
 
 from gps_agents.algorithms.local_base import LocalControllerAlgorithm
-from gps_agents.algorithms.lqr_flm import LQRFLM, dynamics_hyperparameters, new_step_multiplier
+from gps_agents.algorithms.lqr_flm import LQRFLM, cost_hyperparameters, dynamics_hyperparameters, new_step_multiplier
 from gps_agents.algorithms.mdgps import MDGPS
 from gps_agents.algorithms.s_step_history import StateHistory
 from gps_agents.cost import QuadraticCost
@@ -128,7 +128,13 @@ class GPS(MDGPS):
     :param prior_max_points: fit either mixture on at most this many tuples.
     :param dynamics_regularization: diagonal added before conditioning the dynamics' joint Gaussian.
     :param initial_eta: starting η of the dual search.
+    :param cost: where the quadratic cost model comes from: ``"env"``, the env's ``cost(X, U)`` derivatives;
+        ``"learned"``, a quadratic fitted to the samples' rewards (:mod:`gps_agents.learned_cost`, for envs
+        without derivatives); ``"auto"`` (default), the env's where it has one, else the learned one.
+    :param cost_kwargs: arguments of :class:`~gps_agents.learned_cost.LearnedQuadraticCost` (``iterations``,
+        ``condition_strength``, ``ridge``, ``convex``) when the cost is learned.
     :param conditions: condition labels to train on (default: all training conditions).
+    :param horizon: episode length on foreign envs (default: their ``max_episode_steps``).
     :param seed: seed of the agent's random numbers.
     :param verbose: 0 silent, 1 training info.
     :param tensorboard_log: TensorBoard log directory.
@@ -178,7 +184,10 @@ class GPS(MDGPS):
         prior_max_points: int | None = 1000,
         dynamics_regularization: float = 1e-6,
         initial_eta: float = 1.0,
+        cost: str = "auto",
+        cost_kwargs: dict[str, Any] | None = None,
         conditions: list[Any] | None = None,
+        horizon: int | None = None,
         seed: int | None = None,
         verbose: int = 0,
         tensorboard_log: str | None = None,
@@ -218,11 +227,12 @@ class GPS(MDGPS):
             **dynamics_hyperparameters(dynamics_prior, prior_max_clusters, prior_min_samples_per_cluster,
                                        prior_max_samples, prior_strength, prior_em_iterations, prior_max_points,
                                        dynamics_regularization, initial_eta),
+            **cost_hyperparameters(cost, cost_kwargs),
         }
         self._cost_env = None
         LocalControllerAlgorithm.__init__(self, policy, env, num_samples, init, init_var, init_stiffness,
                                           init_stiffness_vel, init_final_weight, init_gains, smooth_noise,
-                                          smooth_noise_var, conditions, None, seed, verbose, tensorboard_log,
+                                          smooth_noise_var, conditions, horizon, seed, verbose, tensorboard_log,
                                           policy_kwargs, device, _init_setup_model, hyper)
 
     # ------------------------------------------------------------------ setup

@@ -3,7 +3,8 @@
 One iteration, per condition (reference/gps_codebase.md §2.1–2.7):
 
 1. run N episodes with the TVLG controller and (smoothed) exploration noise;
-2. expand the env's cost to a quadratic around the samples (:mod:`gps_agents.cost`);
+2. expand the env's cost to a quadratic around the samples (:mod:`gps_agents.cost`), or, on an env without cost
+   derivatives, fit one to the samples' rewards (:mod:`gps_agents.learned_cost`);
 3. refit the condition's GMM prior on its sliding window and fit TVLG dynamics with the NIW MAP
    (:mod:`gps_agents.dynamics`);
 4. adapt the step size from the predicted and the actual improvement of the last step (Laplace
@@ -26,6 +27,7 @@ from threadpoolctl import threadpool_limits
 from gps_agents.algorithms.local_base import LocalControllerAlgorithm
 from gps_agents.cost import QuadraticCost, quadratic_expansion
 from gps_agents.dynamics import GMMPrior, LinearGaussianDynamics, fit_dynamics, mixture_fitting
+from gps_agents.learned_cost import COST_MODES, LearnedQuadraticCost
 from gps_agents.linear_gaussian import LinearGaussianController, controller_arrays, controller_from_arrays
 from gps_agents.local.kl_step import kl_constrained_step, warn_if_kept
 from gps_agents.lqr import expected_cost, forward_pass
@@ -72,11 +74,22 @@ def dynamics_hyperparameters(dynamics_prior, prior_max_clusters, prior_min_sampl
     }
 
 
+def cost_hyperparameters(cost: str, cost_kwargs: dict[str, Any] | None) -> dict[str, Any]:
+    """The cost-model hyperparameters of every LQR-based agent, checked; the arguments are LQRFLM's."""
+    if cost not in COST_MODES:
+        raise ValueError(f"cost must be one of {COST_MODES}, got {cost!r}.")
+    if cost_kwargs and cost == "env":
+        raise ValueError("cost_kwargs configure the learned cost; with cost='env' there is none. Drop them, or use "
+                         "cost='learned' or 'auto'.")
+    return {"cost": cost, "cost_kwargs": LearnedQuadraticCost.check_kwargs(cost_kwargs)}
+
+
 class LQRFLM(LocalControllerAlgorithm):
     """LQR-FLM: local TVLG controllers improved through dynamics fitted from samples.
 
     :param policy: ``"TVLGPolicy"``.
-    :param env: a ``gps/*`` env (its ``cost(X, U)`` gives the cost derivatives).
+    :param env: a ``gps/*`` env (its ``cost(X, U)`` gives the cost derivatives), or any env with a Box action space
+        and a fixed horizon, whose rewards the agent then fits a quadratic cost to (``cost``).
     :param num_samples: episodes per condition per iteration (N).
     :param kl_step: base KL step per time step; ε = kl_step · step_mult · T.
     :param min_step_mult: lower bound of the step multiplier.
@@ -104,7 +117,13 @@ class LQRFLM(LocalControllerAlgorithm):
         strongly correlated in time); ``None`` uses all of them, as the original did.
     :param dynamics_regularization: diagonal added before conditioning the joint Gaussian.
     :param initial_eta: starting η of the dual search.
+    :param cost: where the quadratic cost model comes from: ``"env"``, the env's ``cost(X, U)`` derivatives;
+        ``"learned"``, a quadratic fitted to the samples' rewards (:mod:`gps_agents.learned_cost`, for envs
+        without derivatives); ``"auto"`` (default), the env's where it has one, else the learned one.
+    :param cost_kwargs: arguments of :class:`~gps_agents.learned_cost.LearnedQuadraticCost` (``iterations``,
+        ``condition_strength``, ``ridge``, ``convex``) when the cost is learned.
     :param conditions: condition labels to train on (default: all training conditions).
+    :param horizon: episode length on foreign envs (default: their ``max_episode_steps``).
     :param seed: seed of the agent's random numbers.
     :param verbose: 0 silent, 1 training info.
     :param tensorboard_log: TensorBoard log directory.
@@ -140,7 +159,10 @@ class LQRFLM(LocalControllerAlgorithm):
         prior_max_points: int | None = 1000,
         dynamics_regularization: float = 1e-6,
         initial_eta: float = 1.0,
+        cost: str = "auto",
+        cost_kwargs: dict[str, Any] | None = None,
         conditions: list[Any] | None = None,
+        horizon: int | None = None,
         seed: int | None = None,
         verbose: int = 0,
         tensorboard_log: str | None = None,
@@ -156,14 +178,12 @@ class LQRFLM(LocalControllerAlgorithm):
             **dynamics_hyperparameters(dynamics_prior, prior_max_clusters, prior_min_samples_per_cluster,
                                        prior_max_samples, prior_strength, prior_em_iterations, prior_max_points,
                                        dynamics_regularization, initial_eta),
+            **cost_hyperparameters(cost, cost_kwargs),
         }
         self._cost_env = None
         super().__init__(policy, env, num_samples, init, init_var, init_stiffness, init_stiffness_vel, init_final_weight,
-                         init_gains, smooth_noise, smooth_noise_var, conditions, None, seed, verbose, tensorboard_log,
+                         init_gains, smooth_noise, smooth_noise_var, conditions, horizon, seed, verbose, tensorboard_log,
                          policy_kwargs, device, _init_setup_model, hyper)
-
-    def _init_kwargs(self) -> dict[str, Any]:
-        return {k: v for k, v in super()._init_kwargs().items() if k != "horizon"}  # gps/* envs know theirs
 
     # ------------------------------------------------------------------ setup
     def _setup_local(self) -> None:
@@ -174,6 +194,9 @@ class LQRFLM(LocalControllerAlgorithm):
         self.eta = np.full(M, h["initial_eta"])
         self.step_mult = np.ones(M)
         self.priors = [self._new_prior(m) for m in range(M)] if h["dynamics_prior"] == "gmm" else None
+        self.learned_cost: LearnedQuadraticCost | None = None  # made on first use where the cost is learned
+        if self.hyper["cost"] == "env" and self.env is not None:
+            _ = self.cost_env  # an env without a cost is refused now, not after the first samples
         if self.priors is not None:
             import sklearn.mixture  # noqa: F401  (import once here, not inside the first update's timing)
 
@@ -186,14 +209,25 @@ class LQRFLM(LocalControllerAlgorithm):
     @property
     def cost_env(self):
         """The agent's private env copy that evaluates cost derivatives under each condition."""
+        if not self._env_has_cost():
+            raise TypeError(f"{type(self).__name__}(cost='env') needs the env's cost(X, U) with derivatives; "
+                            f"{type(self._cost_env).__name__} has none. Use cost='learned' (a quadratic fitted to the "
+                            "rewards), give the env a cost, or use a model-free agent.")
+        return self._cost_env
+
+    def _env_has_cost(self) -> bool:
         if self._cost_env is None:
             if self.env is None:
-                raise ValueError("LQRFLM needs an env to learn; pass env= to load() or call set_env().")
+                raise ValueError(f"{type(self).__name__} needs an env to learn; pass env= to load() or call set_env().")
             self._cost_env = private_env_copy(self.env)
-            if not callable(getattr(self._cost_env, "cost", None)):
-                raise TypeError(f"LQRFLM needs the env's cost(X, U) with derivatives; {type(self._cost_env).__name__} "
-                                "has none (give the env a cost, or use a model-free agent).")
-        return self._cost_env
+        return callable(getattr(self._cost_env, "cost", None))
+
+    def _uses_learned_cost(self) -> bool:
+        """Whether the cost model is fitted to rewards (``cost="learned"``, or ``"auto"`` on an env without a cost)."""
+        mode = self.hyper["cost"]
+        if self.learned_cost is None and (mode == "learned" or (mode == "auto" and not self._env_has_cost())):
+            self.learned_cost = LearnedQuadraticCost(self.task.num_conditions, **self.hyper["cost_kwargs"])
+        return self.learned_cost is not None
 
     # ------------------------------------------------------------------ update
     def _update(self, samples: TrajectorySamples) -> dict[str, float]:
@@ -247,6 +281,8 @@ class LQRFLM(LocalControllerAlgorithm):
             arrays.update({"prev/cc": cost.cc, "prev/cv": cost.cv, "prev/Cm": cost.Cm})
         for m, prior in enumerate(self.priors or []):
             arrays.update({f"prior{m}/{name}": a for name, a in prior.state_arrays().items()})
+        if self.learned_cost is not None:
+            arrays.update({f"cost/{name}": a for name, a in self.learned_cost.state_arrays().items()})
         return arrays
 
     def _load_resume_arrays(self, arrays: dict[str, np.ndarray]) -> None:
@@ -258,10 +294,17 @@ class LQRFLM(LocalControllerAlgorithm):
         for m, prior in enumerate(self.priors or []):
             prefix = f"prior{m}/"
             prior.load_state_arrays({k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)})
+        if any(name.startswith("cost/") for name in arrays):
+            self.learned_cost = LearnedQuadraticCost(self.task.num_conditions, **self.hyper["cost_kwargs"])
+            self.learned_cost.load_state_arrays({k[5:]: v for k, v in arrays.items() if k.startswith("cost/")})
 
     # ------------------------------------------------------------------ fits
     def _quadratic_cost(self, samples: TrajectorySamples) -> QuadraticCost:
-        """The env's cost expanded to a quadratic around each condition's samples, stacked ``(M, T, ...)``."""
+        """The env's cost expanded to a quadratic around each condition's samples, stacked ``(M, T, ...)``; or,
+        where the cost is learned, the quadratic fitted to these samples' rewards and the last iterations'."""
+        if self._uses_learned_cost():
+            self.learned_cost.add(samples.X, samples.U, samples.cost)
+            return self.learned_cost.fit()
         costs = []
         for m, condition in enumerate(self.task.conditions):
             self.cost_env.initial_state(condition)

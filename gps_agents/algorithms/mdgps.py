@@ -37,7 +37,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from gps_agents.algorithms.base import whole_number
 from gps_agents.algorithms.local_base import LocalControllerAlgorithm
-from gps_agents.algorithms.lqr_flm import LQRFLM, dynamics_hyperparameters
+from gps_agents.algorithms.lqr_flm import LQRFLM, cost_hyperparameters, dynamics_hyperparameters
 from gps_agents.algorithms.mdgps_c_steps import MDGPSCSteps
 from gps_agents.algorithms.mdgps_network import MDGPSNetworkFit, anchor_with_policy_noise
 from gps_agents.algorithms.mdgps_recall import MDGPSRecall
@@ -147,7 +147,13 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
     :param prior_max_points: fit either mixture on at most this many tuples.
     :param dynamics_regularization: diagonal added before conditioning the dynamics' joint Gaussian.
     :param initial_eta: starting η of the dual search.
+    :param cost: where the quadratic cost model comes from: ``"env"``, the env's ``cost(X, U)`` derivatives;
+        ``"learned"``, a quadratic fitted to the samples' rewards (:mod:`gps_agents.learned_cost`, for envs
+        without derivatives); ``"auto"`` (default), the env's where it has one, else the learned one.
+    :param cost_kwargs: arguments of :class:`~gps_agents.learned_cost.LearnedQuadraticCost` (``iterations``,
+        ``condition_strength``, ``ridge``, ``convex``) when the cost is learned.
     :param conditions: condition labels to train on (default: all training conditions).
+    :param horizon: episode length on foreign envs (default: their ``max_episode_steps``).
     :param seed: seed of the agent's random numbers (noise, network initialisation, minibatches).
     :param verbose: 0 silent, 1 training info.
     :param tensorboard_log: TensorBoard log directory.
@@ -206,7 +212,10 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
         prior_max_points: int | None = 1000,
         dynamics_regularization: float = 1e-6,
         initial_eta: float = 1.0,
+        cost: str = "auto",
+        cost_kwargs: dict[str, Any] | None = None,
         conditions: list[Any] | None = None,
+        horizon: int | None = None,
         seed: int | None = None,
         verbose: int = 0,
         tensorboard_log: str | None = None,
@@ -260,12 +269,13 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
             **dynamics_hyperparameters(dynamics_prior, prior_max_clusters, prior_min_samples_per_cluster,
                                        prior_max_samples, prior_strength, prior_em_iterations, prior_max_points,
                                        dynamics_regularization, initial_eta),
+            **cost_hyperparameters(cost, cost_kwargs),
         }
         self._cost_env = None
         # LQRFLM's constructor fixes LQR-FLM's own hyperparameters, so go to the shared base directly (as PILQR)
         LocalControllerAlgorithm.__init__(self, policy, env, int(d["num_samples"]), init, init_var, init_stiffness,
                                           init_stiffness_vel, init_final_weight, init_gains, bool(d["smooth_noise"]),
-                                          smooth_noise_var, conditions, None, seed, verbose, tensorboard_log,
+                                          smooth_noise_var, conditions, horizon, seed, verbose, tensorboard_log,
                                           policy_kwargs, device, _init_setup_model, hyper)
 
     def _init_kwargs(self) -> dict[str, Any]:

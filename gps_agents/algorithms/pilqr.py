@@ -34,7 +34,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from gps_agents.algorithms.base import whole_number
 from gps_agents.algorithms.local_base import LocalControllerAlgorithm
-from gps_agents.algorithms.lqr_flm import LQRFLM, dynamics_hyperparameters
+from gps_agents.algorithms.lqr_flm import LQRFLM, cost_hyperparameters, dynamics_hyperparameters
 from gps_agents.local.kl_step import warn_if_kept
 from gps_agents.local.pilqr import lqr_step, model_residual, res_percent_step_mult, residual_pi2
 from gps_agents.sampling import TrajectorySamples
@@ -107,7 +107,13 @@ class PILQR(LQRFLM):
     :param prior_max_points: fit the mixture on at most this many tuples.
     :param dynamics_regularization: diagonal added before conditioning the joint Gaussian.
     :param initial_eta: starting η of the dual search (every step).
+    :param cost: where the quadratic cost model comes from: ``"env"``, the env's ``cost(X, U)`` derivatives;
+        ``"learned"``, a quadratic fitted to the samples' rewards (:mod:`gps_agents.learned_cost`, for envs
+        without derivatives); ``"auto"`` (default), the env's where it has one, else the learned one.
+    :param cost_kwargs: arguments of :class:`~gps_agents.learned_cost.LearnedQuadraticCost` (``iterations``,
+        ``condition_strength``, ``ridge``, ``convex``) when the cost is learned.
     :param conditions: condition labels to train on.
+    :param horizon: episode length on foreign envs (default: their ``max_episode_steps``).
     :param seed: seed of the agent's random numbers.
     :param verbose: 0 silent, 1 training info.
     :param tensorboard_log: TensorBoard log directory.
@@ -150,7 +156,10 @@ class PILQR(LQRFLM):
         prior_max_points: int | None = 1000,
         dynamics_regularization: float = 1e-6,
         initial_eta: float = 1.0,
+        cost: str = "auto",
+        cost_kwargs: dict[str, Any] | None = None,
         conditions: list[Any] | None = None,
+        horizon: int | None = None,
         seed: int | None = None,
         verbose: int = 0,
         tensorboard_log: str | None = None,
@@ -182,12 +191,13 @@ class PILQR(LQRFLM):
             **dynamics_hyperparameters(dynamics_prior, prior_max_clusters, prior_min_samples_per_cluster,
                                        prior_max_samples, prior_strength, prior_em_iterations, prior_max_points,
                                        dynamics_regularization, initial_eta),
+            **cost_hyperparameters(cost, cost_kwargs),
         }
         self._cost_env = None
         # LQRFLM's constructor fixes LQR-FLM's own hyperparameters, so go to the shared base directly
         LocalControllerAlgorithm.__init__(self, policy, env, num_samples, init, init_var, init_stiffness,
                                           init_stiffness_vel, init_final_weight, init_gains, smooth_noise,
-                                          smooth_noise_var, conditions, None, seed, verbose, tensorboard_log,
+                                          smooth_noise_var, conditions, horizon, seed, verbose, tensorboard_log,
                                           policy_kwargs, device, _init_setup_model, hyper)
 
     # ------------------------------------------------------------------ setup
