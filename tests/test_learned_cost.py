@@ -122,3 +122,12 @@ def test_a_learned_cost_run_resumes_exactly(tmp_path):
     assert resumed.hyper["cost"] == "learned" and len(resumed.learned_cost._points) == 2
     for name in ("K", "k", "cov"):
         np.testing.assert_array_equal(getattr(resumed.controllers, name), getattr(reference.controllers, name))
+
+
+def test_the_horizon_of_a_foreign_env_can_be_set_and_is_saved(tmp_path):
+    agent = LQRFLM(env=gym.make("Reacher-v5"), conditions=[0], horizon=20, init="zero", seed=0)
+    agent.learn(2 * 5 * 20)
+    assert agent.task.horizon == 20 and agent.last_samples.X.shape == (1, 5, 20, 10)
+    agent.save(tmp_path / "agent.zip")
+    loaded = LQRFLM.load(tmp_path / "agent.zip", env=gym.make("Reacher-v5"))
+    assert loaded.task.horizon == 20 and loaded.hyper["cost"] == "auto"
