@@ -1,7 +1,8 @@
 """Evaluation over conditions: one sub-env pinned to each condition, SB3's ``evaluate_policy`` on top.
 
 Works for any agent with SB3's ``predict`` (ours and the SB3 baselines) on ``gps/*`` envs, whose sticky
-conditions keep each sub-env on its condition across resets. The cost of an episode is −return.
+conditions keep each sub-env on its condition across resets, and on foreign envs, whose conditions are reset seeds
+(:class:`SeededResets` keeps a sub-env on its seed). The cost of an episode is −return.
 """
 
 from __future__ import annotations
@@ -16,9 +17,34 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 
+class SeededResets(gym.Wrapper):
+    """Every reset starts from ``reset(seed=k)``, k drawn from ``seeds`` (always the one, if one is given): the
+    conditions of a foreign env (one without the trajectory protocol's), as the trajectory agents sample them.
+
+    :param env: the env.
+    :param seeds: the reset seeds, i.e. the condition labels.
+    :param rng_seed: seed of the draw among several.
+    """
+
+    def __init__(self, env: gym.Env, seeds: Sequence[int], rng_seed: int | None = None) -> None:
+        super().__init__(env)
+        if not seeds:
+            raise ValueError("SeededResets needs at least one seed.")
+        self.seeds = [int(k) for k in seeds]
+        self._rng = np.random.default_rng(rng_seed)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        chosen = self.seeds[0] if len(self.seeds) == 1 else int(self._rng.choice(self.seeds))
+        return self.env.reset(seed=chosen, options=options)
+
+
 def pinned_env(make_env: Callable[[], gym.Env], condition: Any) -> gym.Env:
-    """A Monitor-wrapped env whose resets all start ``condition`` (sticky condition of the protocol)."""
-    env = Monitor(make_env())
+    """A Monitor-wrapped env whose resets all start ``condition``: the protocol's sticky condition on a ``gps/*``
+    env, the start of ``reset(seed=condition)`` on a foreign one."""
+    env = make_env()
+    if not hasattr(env.unwrapped, "num_conditions"):
+        env = SeededResets(env, [int(condition)])
+    env = Monitor(env)
     env.reset(options={"condition": condition})
     return env
 

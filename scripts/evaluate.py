@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-n", "--n-episodes", type=int, default=1, help="episodes per condition")
     parser.add_argument("--conditions", default="train",
                         help="'train' (the agent's training conditions), 'test', 'all', or a comma list such "
-                             "as 0,1,test:2")
+                             "as 0,1,test:2 (on an env that is not gps/*: reset seeds, e.g. 10,11,12)")
     parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean action")
     parser.add_argument("--seed", type=int, default=0, help="seed of the policy noise and the video episode")
     parser.add_argument("--json", default=None, metavar="FILE", help="write the results as JSON")
@@ -94,8 +94,7 @@ def parse_conditions(spec: str, agent: Any, env: Any) -> list[Any]:
     """Condition labels from ``train``, ``test``, ``all`` or a comma list, checked against the env."""
     base = env.unwrapped
     if not hasattr(base, "num_conditions"):
-        raise ScriptError(f"{env.spec.id if env.spec else env} does not speak the condition protocol of the gps/* "
-                          "envs (no num_conditions); evaluate.py needs a gps/* env.")
+        return foreign_conditions(spec, agent, env)
     n_train, n_test = int(base.num_conditions), int(getattr(base, "num_test_conditions", 0))
     train = list(agent.task.conditions) if agent.task is not None else list(range(n_train))
     test = [f"test:{j}" for j in range(n_test)]
@@ -119,6 +118,22 @@ def parse_conditions(spec: str, agent: Any, env: Any) -> list[Any]:
     if not labels:
         raise ScriptError("--conditions is empty.")
     return labels
+
+
+def foreign_conditions(spec: str, agent: Any, env: Any) -> list[int]:
+    """Conditions of an env without the gps/* protocol: reset seeds (``train``: the agent's own)."""
+    spec = spec.strip()
+    if spec in ("train", "all"):
+        return [int(c) for c in agent.task.conditions]
+    try:
+        seeds = [int(token) for token in spec.split(",") if token.strip()]
+    except ValueError:
+        seeds = []
+    if not seeds:
+        raise ScriptError(f"{env.spec.id if env.spec else env} has no test conditions of its own (it is not a gps/* "
+                          "env): its conditions are reset seeds. Give --conditions train (the agent's, "
+                          f"{list(agent.task.conditions)}) or a comma list of seeds, e.g. --conditions 10,11,12.")
+    return seeds
 
 
 def combine(per_condition: list[dict[str, Any]]) -> dict[str, Any]:
@@ -169,7 +184,10 @@ def record_episode(model: Any, make_env, condition: Any, deterministic: bool, se
     """Frames (``rgb_array``) and return of one episode from ``condition``, threading predict's state."""
     env = make_env()
     try:
-        obs, _ = env.reset(seed=seed, options={"condition": condition})
+        if hasattr(env.unwrapped, "num_conditions"):
+            obs, _ = env.reset(seed=seed, options={"condition": condition})
+        else:  # a foreign env's condition is its reset seed
+            obs, _ = env.reset(seed=int(condition))
         frames = [env.render()]
         state, episode_start, total, done = None, np.ones((1,), dtype=bool), 0.0, False
         while not done:

@@ -50,7 +50,6 @@ from common import (
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
 from stable_baselines3.common.logger import Logger, make_output_format
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv
 
 from gps_agents import ALGOS
 from gps_agents.evaluation import condition_vec_env
@@ -252,10 +251,8 @@ def train(args: argparse.Namespace, argv: Sequence[str] | None = None) -> TrainR
     eval_freq = iteration_steps(agent) if args.eval_freq is None else int(args.eval_freq)
     config["eval_freq"] = eval_freq
     if eval_freq > 0:
-        if protocol:
-            eval_env = condition_vec_env(make_env, agent.task.conditions)
-        else:
-            eval_env = DummyVecEnv([lambda: Monitor(make_env())])
+        # every training condition once per evaluation: a gps/* env's, or a foreign env's reset seeds
+        eval_env = condition_vec_env(make_env, agent.task.conditions)
         eval_env.seed(seed + 1)
         callbacks.append(UpdateAlignedEvalCallback(
             eval_env, n_eval_episodes=args.eval_episodes * eval_env.num_envs, eval_freq=eval_freq,

@@ -243,3 +243,35 @@ def test_mdgps_trains_and_evaluates_its_network_on_train_and_held_out_conditions
     labels = [r["condition"] for r in result["per_condition"]]
     assert labels == list(range(N_COND)) + [f"test:{j}" for j in range(N_TEST)]
     assert all(math.isfinite(r["cost_mean"]) for r in result["per_condition"])
+
+
+def test_an_agent_trained_on_a_foreign_env_is_evaluated_on_its_reset_seeds(tmp_path):
+    """Gymnasium's Reacher-v5 has no conditions of its own: an agent's are reset seeds, and train.py's learning
+    curve and evaluate.py both run from exactly those starts (before, the curve's episodes started anywhere)."""
+    import gymnasium as gym
+
+    from gps_agents import LQRFLM
+
+    folder = tmp_path / "logs"
+    run_script("train", "--algo", "lqr_flm", "--env", "Reacher-v5", "-n", "1000", "-f", str(folder), "-params",
+               "init:zero", "conditions:[3,7]", cwd=tmp_path)
+    out = tmp_path / "eval.json"
+    run_script("evaluate", "--algo", "lqr_flm", "--env", "Reacher-v5", "-f", str(folder), "--json", str(out),
+               cwd=tmp_path)
+    result = json.loads(out.read_text())
+    assert result["conditions"] == [3, 7]
+    agent = LQRFLM.load(result["model_path"])
+    env = gym.make("Reacher-v5")
+    for row in result["per_condition"]:
+        obs, _ = env.reset(seed=row["condition"])
+        state, total, done = None, 0.0, False
+        while not done:
+            action, state = agent.predict(obs, state=state, deterministic=True)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total, done = total + reward, terminated or truncated
+        assert row["return_mean"] == pytest.approx(total)
+    with np.load(folder / "lqr_flm" / "Reacher-v5_1" / "evaluations.npz") as data:
+        assert data["results"][-1].mean() == pytest.approx(result["return_mean"])
+    refused = run_script("evaluate", "--algo", "lqr_flm", "--env", "Reacher-v5", "-f", str(folder), "--conditions",
+                         "test", cwd=tmp_path, ok=False)
+    assert refused.returncode == 2 and "reset seeds" in refused.stderr
