@@ -73,7 +73,8 @@ class GPS(MDGPS):
     """GPS: a Gaussian MLP policy and local controllers made to agree through dual variables.
 
     :param policy: ``"GaussianMLPPolicy"`` (alias ``"MlpPolicy"``); its settings go in ``policy_kwargs``.
-    :param env: a ``gps/*`` env; its observation (e.g. ``observation="blind"``) is what the network sees.
+    :param env: a ``gps/*`` env; its observation (e.g. ``observation="blind"``) is what the network sees. Any env with
+        a Box action space and a fixed horizon works with less (``cost``).
     :param method: ``"dual_gd"`` (Levine & Abbeel 2014) or ``"badmm"`` (Levine et al. 2016).
     :param num_samples: episodes per condition per iteration.
     :param kl_step: KL bound per time step of the controller update before the multiplier: ε = kl_step·T·step_mult.

@@ -71,7 +71,8 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
 
     :param policy: ``"GaussianMLPPolicy"`` (alias ``"MlpPolicy"``); its settings (``net_arch``, ``iterations``,
         ``batch_size``, ``learning_rate``, ``weight_decay``, ``init_var``, …) go in ``policy_kwargs``.
-    :param env: a ``gps/*`` env; its observation (e.g. ``observation="blind"``) is what the network sees.
+    :param env: a ``gps/*`` env; its observation (e.g. ``observation="blind"``) is what the network sees. Any env with
+        a Box action space and a fixed horizon works with less (``cost``).
     :param local: the C-step: ``"lqr_flm"``, ``"pi2"`` or ``"pilqr"``.
     :param num_samples: episodes per condition per iteration (default 5 for ``lqr_flm``, 20 otherwise). ``pi2`` and
         ``pilqr`` need many: PI2's damped covariance shrinks by sampling noise alone, by about 0.95 per iteration

@@ -68,7 +68,8 @@ class PILQR(LQRFLM):
     """PILQR: per-step KL-constrained LQR on fitted dynamics, then PI2 on the residual cost.
 
     :param policy: ``"TVLGPolicy"``.
-    :param env: a ``gps/*`` env (its ``cost(X, U)`` gives the cost derivatives).
+    :param env: a ``gps/*`` env (its ``cost(X, U)`` gives the cost derivatives), or any env with a Box action space
+        and a fixed horizon, whose rewards the agent then fits a quadratic cost to (``cost``).
     :param num_samples: episodes per condition per iteration (the original's PILQR configs used 20; with few, PI2's
         damped covariance shrinks fast by sampling noise alone, see :class:`~gps_agents.MDGPS`).
     :param kl_step: the per-step KL bound before the multiplier: scalar, ``(start, end)`` or T values (the
