@@ -1,7 +1,6 @@
 """LQR agents on Gymnasium's own MuJoCo tasks, from their rewards alone (the learned quadratic cost).
 
-    python scripts/bench_learned_cost.py --envs Reacher-v5 Pusher-v5 --algos lqr_flm pilqr pi2 sac --seeds 0 1 2 3 4
-    python scripts/bench_learned_cost.py --algos zero --seeds 0
+    python scripts/bench_learned_cost.py --envs Reacher-v5 Pusher-v5 --algos zero lqr_flm pilqr pi2 sac --seeds 0 1 2 3 4
     python scripts/bench_learned_cost.py --report     # results/learned_cost.md and .png from the runs on disk
 
 Gymnasium's ``Reacher-v5`` and ``Pusher-v5`` have no ``cost(X, U)``: LQR-FLM and PILQR fit a quadratic to the
@@ -139,13 +138,12 @@ def report() -> None:
 
     lines = ["# Gymnasium's own tasks from rewards alone: the learned quadratic cost", "",
              "Made by `scripts/bench_learned_cost.py` (its docstring has the method); commands:", "", "```",
-             "python scripts/bench_learned_cost.py --envs Reacher-v5 Pusher-v5 --algos lqr_flm pilqr pi2 sac "
+             "python scripts/bench_learned_cost.py --envs Reacher-v5 Pusher-v5 --algos zero lqr_flm pilqr pi2 sac "
              "--seeds 0 1 2 3 4", "python scripts/bench_learned_cost.py --report", "```", "",
-             "Four conditions (the starts of `reset(seed=k)`, k = 0..3), 5 samples per condition per iteration; "
-             "LQR-FLM 5 samples per condition per iteration, PILQR and PI2 20 (their defaults), SAC resetting to one "
-             "of the four at random; the same env steps for all; every method evaluated without noise once from each "
-             "condition after each iteration (SAC: every 4 × 5 × T steps). `zero`: zero torques. Mean ± std over "
-             "seeds.", ""]
+             "Four conditions (the starts of `reset(seed=k)`, k = 0..3); LQR-FLM 5 samples per condition per "
+             "iteration, PILQR and PI2 20 (their defaults), SAC resetting to one of the four at random; the same env "
+             "steps for all; every method evaluated without noise once from each condition after each iteration "
+             "(SAC: every 4 × 5 × T steps). `zero`: zero torques. Mean ± std over seeds.", ""]
     fig, axes = plt.subplots(1, len(TASKS), figsize=(6 * len(TASKS), 4))
     for ax, (env_id, (what, _)) in zip(np.atleast_1d(axes), TASKS.items(), strict=True):
         lines += [f"## {env_id}", "",
