@@ -42,10 +42,12 @@ def pinned_env(make_env: Callable[[], gym.Env], condition: Any) -> gym.Env:
     """A Monitor-wrapped env whose resets all start ``condition``: the protocol's sticky condition on a ``gps/*``
     env, the start of ``reset(seed=condition)`` on a foreign one."""
     env = make_env()
-    if not hasattr(env.unwrapped, "num_conditions"):
-        env = SeededResets(env, [int(condition)])
-    env = Monitor(env)
-    env.reset(options={"condition": condition})
+    if hasattr(env.unwrapped, "num_conditions"):
+        env = Monitor(env)
+        env.reset(options={"condition": condition})
+        return env
+    env = Monitor(SeededResets(env, [int(condition)]))
+    env.reset()
     return env
 
 

@@ -64,9 +64,9 @@ def fit_quadratic_cost(Y: np.ndarray, cost: np.ndarray, condition_strength: floa
     :param Y: points [x; u] ``(M, K, n)`` (K points per condition).
     :param cost: their costs ``(M, K)``.
     :param condition_strength: weight of the pooled fit as each condition's prior, per point (0: independent fits).
-    :param ridge: ridge on every coefficient but the constant, per point, in standardised coordinates.
+    :param ridge: ridge on every coefficient but the constant, per point, in standardised coordinates (> 0).
     :param convex: keep only the positive semi-definite part of each Hessian (clipped in the standardised
-        coordinates, where every dimension has unit spread).
+        coordinates, where every dimension has unit spread, over the dimensions that vary within the condition).
     :returns: ``(cc, cv, Cm)`` of shapes ``(M,)``, ``(M, n)``, ``(M, n, n)``: ℓ(y) ≈ cc + cvᵀy + ½ yᵀ Cm y.
     """
     M, K, n = Y.shape
@@ -86,6 +86,19 @@ def fit_quadratic_cost(Y: np.ndarray, cost: np.ndarray, condition_strength: floa
     theta = np.linalg.solve(gram + (prior + ridge * K) * penalty,
                             (moment + prior * penalty @ pooled)[..., None])[..., 0]
     c, b, H = coefficients_to_quadratic(theta, n)
+    # A dimension constant within a condition (a target in the state) is collinear with the constant there: only its
+    # ridge sets H_tt while its cross terms H_ti carry the cost, so H is indefinite and clipping it would move the
+    # minimum. Fold such dimensions into b and c at their value, and clip what varies.
+    Z = (Y - mu) / sigma
+    fixed = Z.std(axis=1) < 1e-9  # (M, n)
+    for m in np.flatnonzero(fixed.any(axis=1)):
+        f, v = fixed[m], ~fixed[m]
+        kappa = Z[m, 0, f]
+        c[m] += b[m, f] @ kappa + 0.5 * kappa @ H[m][np.ix_(f, f)] @ kappa
+        b[m, v] += H[m][np.ix_(v, f)] @ kappa
+        b[m, f] = 0.0
+        H[m][f, :] = 0.0
+        H[m][:, f] = 0.0
     if convex:
         H = psd_part(H)
     c, b, H = c * scale + offset, b * scale, H * scale
@@ -103,9 +116,10 @@ class LearnedQuadraticCost:
     :param iterations: how many of the latest iterations' samples the fit uses (older ones are dropped: the model
         is a local one, and the controllers move).
     :param condition_strength: weight of the fit pooled over conditions in each condition's fit, per point.
-    :param ridge: ridge on the coefficients, per point, in standardised coordinates. Why 1e-3: LQR-FLM on Gymnasium's
-        Reacher-v5 (3 seeds, 25 iterations) ended at episode costs 6.3–10.2 with 1e-4, 6.5–7.4 with 1e-3 and
-        6.6–7.4 with 1e-2, and at 36.5 (1e-4) and 40.7 (1e-2) on Pusher-v5 (1 seed, 30 iterations).
+    :param ridge: ridge on the coefficients, per point, in standardised coordinates (> 0). Why 1e-3: in probes with a
+        throwaway script, before constant dimensions were folded in, LQR-FLM on Gymnasium's Reacher-v5 (3 seeds, 25
+        iterations) ended at episode costs 6.3–10.2 with 1e-4, 6.5–7.4 with 1e-3 and 6.6–7.4 with 1e-2; on
+        Pusher-v5 (1 seed, 30 iterations) 36.5 with 1e-4 and 40.7 with 1e-2. Not retuned since.
     :param convex: keep only the positive semi-definite part of each Hessian.
     """
 
@@ -126,14 +140,16 @@ class LearnedQuadraticCost:
         unknown = set(kwargs) - allowed
         if unknown:
             raise ValueError(f"Unknown cost_kwargs {sorted(unknown)}; the learned cost takes {sorted(allowed)}.")
-        if "iterations" in kwargs and (int(kwargs["iterations"]) != kwargs["iterations"] or kwargs["iterations"] < 1):
-            raise ValueError(f"cost_kwargs['iterations'] must be a whole number ≥ 1, got {kwargs['iterations']}.")
-        for name in ("condition_strength", "ridge"):
-            if name in kwargs and not float(kwargs[name]) >= 0:
-                raise ValueError(f"cost_kwargs[{name!r}] must be ≥ 0, got {kwargs[name]}.")
-        if float(kwargs.get("ridge", 1e-3)) == 0 and float(kwargs.get("condition_strength", 1.0)) == 0:
-            raise ValueError("cost_kwargs: ridge and condition_strength cannot both be 0 (the fit would be singular "
-                             "wherever the samples do not span every quadratic term).")
+        iterations = kwargs.get("iterations", 1)
+        if not isinstance(iterations, int | np.integer) or isinstance(iterations, bool) or iterations < 1:
+            raise ValueError(f"cost_kwargs['iterations'] must be a whole number ≥ 1, got {iterations!r}.")
+        if "condition_strength" in kwargs and not float(kwargs["condition_strength"]) >= 0:
+            raise ValueError(f"cost_kwargs['condition_strength'] must be ≥ 0, got {kwargs['condition_strength']}.")
+        if "ridge" in kwargs and not float(kwargs["ridge"]) > 0:
+            raise ValueError(f"cost_kwargs['ridge'] must be > 0, got {kwargs['ridge']}: without it the fit is singular "
+                             "wherever the samples do not span every quadratic term (a constant state dimension).")
+        if not isinstance(kwargs.get("convex", True), bool):
+            raise ValueError(f"cost_kwargs['convex'] must be True or False, got {kwargs['convex']!r}.")
         return kwargs
 
     def add(self, X: np.ndarray, U: np.ndarray, cost: np.ndarray) -> None:

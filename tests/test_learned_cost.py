@@ -49,6 +49,26 @@ def test_the_convex_option_keeps_the_positive_semi_definite_part():
     assert np.linalg.eigvalsh(clipped).min() > -1e-9
 
 
+def test_a_dimension_constant_within_a_condition_does_not_move_the_clipped_minimum():
+    # cost (x − target)² + u², the target a state dimension that is constant within each condition (Reacher's):
+    # its fit is indefinite in (x, target), and clipping that whole block would pull the minima to the mean target
+    rng = np.random.default_rng(4)
+    targets = np.array([0.3, -0.2])
+    Y = np.zeros((2, 300, 3))
+    Y[:, :, 0] = rng.normal(size=(2, 300))
+    Y[:, :, 1] = targets[:, None]
+    Y[:, :, 2] = rng.normal(size=(2, 300))
+    cost = (Y[..., 0] - targets[:, None]) ** 2 + Y[..., 2] ** 2
+    cc, cv, Cm = fit_quadratic_cost(Y, cost, condition_strength=0.0, ridge=1e-9, convex=True)
+    for m in range(2):
+        assert np.linalg.eigvalsh(Cm[m]).min() > -1e-9
+        y = np.array([0.0, targets[m], 0.0])  # the gradient along x at x = 0 is −2·target
+        np.testing.assert_allclose((cv[m] + Cm[m] @ y)[[0, 2]], [-2 * targets[m], 0.0], atol=1e-5)
+        np.testing.assert_allclose(Cm[m][[0, 2]][:, [0, 2]], 2 * np.eye(2), atol=1e-5)
+        at_minimum = np.array([targets[m], targets[m], 0.0])
+        assert abs(cc[m] + cv[m] @ at_minimum + 0.5 * at_minimum @ Cm[m] @ at_minimum) < 1e-5
+
+
 def test_conditions_are_pulled_towards_the_pooled_fit():
     rng = np.random.default_rng(2)
     n, K = 3, 200
@@ -76,7 +96,9 @@ def test_the_model_keeps_only_its_last_iterations_and_repeats_over_the_steps():
     ({"cost": "reward"}, "cost must be one of"),
     ({"cost_kwargs": {"window": 3}}, "Unknown cost_kwargs"),
     ({"cost_kwargs": {"iterations": 0}}, "whole number"),
-    ({"cost_kwargs": {"ridge": 0, "condition_strength": 0}}, "singular"),
+    ({"cost_kwargs": {"ridge": 0}}, "singular"),
+    ({"cost_kwargs": {"iterations": None}}, "whole number"),
+    ({"cost_kwargs": {"convex": "yes"}}, "True or False"),
     ({"cost": "env", "cost_kwargs": {"iterations": 2}}, "no learned cost|there is none"),
 ])
 def test_bad_cost_arguments_say_what_is_wrong(kwargs, match):
@@ -87,6 +109,7 @@ def test_bad_cost_arguments_say_what_is_wrong(kwargs, match):
 def test_an_env_without_a_cost_is_refused_at_once_when_its_cost_is_asked_for():
     with pytest.raises(TypeError, match="cost='learned'"):
         LQRFLM(env=gym.make("Pendulum-v1"), cost="env")
+    MDGPS(env=gym.make("Pendulum-v1"), local="pi2", cost="env", conditions=[0])  # PI2 updates need no cost model
 
 
 FAST_NET = {"policy_kwargs": {"net_arch": [16], "iterations": 50}}

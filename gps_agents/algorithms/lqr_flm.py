@@ -195,7 +195,7 @@ class LQRFLM(LocalControllerAlgorithm):
         self.step_mult = np.ones(M)
         self.priors = [self._new_prior(m) for m in range(M)] if h["dynamics_prior"] == "gmm" else None
         self.learned_cost: LearnedQuadraticCost | None = None  # made on first use where the cost is learned
-        if self.hyper["cost"] == "env" and self.env is not None:
+        if self.hyper["cost"] == "env" and self.env is not None and self._needs_cost_model():
             _ = self.cost_env  # an env without a cost is refused now, not after the first samples
         if self.priors is not None:
             import sklearn.mixture  # noqa: F401  (import once here, not inside the first update's timing)
@@ -221,6 +221,10 @@ class LQRFLM(LocalControllerAlgorithm):
                 raise ValueError(f"{type(self).__name__} needs an env to learn; pass env= to load() or call set_env().")
             self._cost_env = private_env_copy(self.env)
         return callable(getattr(self._cost_env, "cost", None))
+
+    def _needs_cost_model(self) -> bool:
+        """Whether the updates use a quadratic cost model (MDGPS with PI2 local updates does not)."""
+        return self.hyper.get("local", "lqr_flm") != "pi2"
 
     def _uses_learned_cost(self) -> bool:
         """Whether the cost model is fitted to rewards (``cost="learned"``, or ``"auto"`` on an env without a cost)."""
