@@ -17,6 +17,11 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 
+def has_conditions(env: gym.Env) -> bool:
+    """Whether ``env`` has conditions of its own (a ``gps/*`` env); a foreign env's conditions are reset seeds."""
+    return hasattr(env.unwrapped, "num_conditions")
+
+
 class SeededResets(gym.Wrapper):
     """Every reset starts from ``reset(seed=k)``, k drawn from ``seeds`` (always the one, if one is given): the
     conditions of a foreign env (one without the trajectory protocol's), as the trajectory agents sample them.
@@ -42,7 +47,7 @@ def pinned_env(make_env: Callable[[], gym.Env], condition: Any) -> gym.Env:
     """A Monitor-wrapped env whose resets all start ``condition``: the protocol's sticky condition on a ``gps/*``
     env, the start of ``reset(seed=condition)`` on a foreign one."""
     env = make_env()
-    if hasattr(env.unwrapped, "num_conditions"):
+    if has_conditions(env):
         env = Monitor(env)
         env.reset(options={"condition": condition})
         return env

@@ -74,7 +74,8 @@ def fit_quadratic_cost(Y: np.ndarray, cost: np.ndarray, condition_strength: floa
     sigma = np.where(sigma > 1e-12 * max(1.0, float(np.abs(mu).max())), sigma, 1.0)  # constant dimensions
     scale = float(cost.std()) or 1.0
     offset = float(cost.mean())
-    Phi = quadratic_features((Y - mu) / sigma)  # (M, K, P)
+    Z = (Y - mu) / sigma
+    Phi = quadratic_features(Z)  # (M, K, P)
     target = (cost - offset) / scale
     P = Phi.shape[-1]
     penalty = np.eye(P)
@@ -89,7 +90,6 @@ def fit_quadratic_cost(Y: np.ndarray, cost: np.ndarray, condition_strength: floa
     # A dimension constant within a condition (a target in the state) is collinear with the constant there: only its
     # ridge sets H_tt while its cross terms H_ti carry the cost, so H is indefinite and clipping it would move the
     # minimum. Fold such dimensions into b and c at their value, and clip what varies.
-    Z = (Y - mu) / sigma
     fixed = Z.std(axis=1) < 1e-9  # (M, n)
     for m in np.flatnonzero(fixed.any(axis=1)):
         f, v = fixed[m], ~fixed[m]

@@ -41,7 +41,7 @@ from stable_baselines3.common.utils import set_random_seed
 
 from envs import parse_condition
 from gps_agents import ALGOS
-from gps_agents.evaluation import evaluate_conditions
+from gps_agents.evaluation import evaluate_conditions, has_conditions
 
 VIDEO_SUFFIXES = {".gif"}
 
@@ -92,9 +92,9 @@ def resolve_model(args: argparse.Namespace) -> tuple[Path, Path | None]:
 
 def parse_conditions(spec: str, agent: Any, env: Any) -> list[Any]:
     """Condition labels from ``train``, ``test``, ``all`` or a comma list, checked against the env."""
-    base = env.unwrapped
-    if not hasattr(base, "num_conditions"):
+    if not has_conditions(env):
         return foreign_conditions(spec, agent, env)
+    base = env.unwrapped
     n_train, n_test = int(base.num_conditions), int(getattr(base, "num_test_conditions", 0))
     train = list(agent.task.conditions) if agent.task is not None else list(range(n_train))
     test = [f"test:{j}" for j in range(n_test)]
@@ -184,7 +184,7 @@ def record_episode(model: Any, make_env, condition: Any, deterministic: bool, se
     """Frames (``rgb_array``) and return of one episode from ``condition``, threading predict's state."""
     env = make_env()
     try:
-        if hasattr(env.unwrapped, "num_conditions"):
+        if has_conditions(env):
             obs, _ = env.reset(seed=seed, options={"condition": condition})
         else:  # a foreign env's condition is its reset seed
             obs, _ = env.reset(seed=int(condition))

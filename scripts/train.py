@@ -52,7 +52,7 @@ from stable_baselines3.common.logger import Logger, make_output_format
 from stable_baselines3.common.monitor import Monitor
 
 from gps_agents import ALGOS
-from gps_agents.evaluation import condition_vec_env
+from gps_agents.evaluation import condition_vec_env, has_conditions
 
 
 @dataclass
@@ -202,7 +202,7 @@ def train(args: argparse.Namespace, argv: Sequence[str] | None = None) -> TrainR
 
     make_env = make_env_fn(args.env, env_kwargs)
     probe = make_env()  # fail on bad env kwargs before creating a run folder
-    protocol = hasattr(probe.unwrapped, "num_conditions")
+    protocol = has_conditions(probe)
     probe.close()
 
     run_folder = next_run_folder(args.log_folder, args.algo, args.env)

@@ -223,14 +223,17 @@ class LQRFLM(LocalControllerAlgorithm):
         return callable(getattr(self._cost_env, "cost", None))
 
     def _needs_cost_model(self) -> bool:
-        """Whether the updates use a quadratic cost model (MDGPS with PI2 local updates does not)."""
-        return self.hyper.get("local", "lqr_flm") != "pi2"
+        """Whether the updates use a quadratic cost model and fitted dynamics (every LQR update does)."""
+        return True
+
+    def _new_learned_cost(self) -> LearnedQuadraticCost:
+        return LearnedQuadraticCost(self.task.num_conditions, **self.hyper["cost_kwargs"])
 
     def _uses_learned_cost(self) -> bool:
         """Whether the cost model is fitted to rewards (``cost="learned"``, or ``"auto"`` on an env without a cost)."""
         mode = self.hyper["cost"]
         if self.learned_cost is None and (mode == "learned" or (mode == "auto" and not self._env_has_cost())):
-            self.learned_cost = LearnedQuadraticCost(self.task.num_conditions, **self.hyper["cost_kwargs"])
+            self.learned_cost = self._new_learned_cost()
         return self.learned_cost is not None
 
     # ------------------------------------------------------------------ update
@@ -299,7 +302,7 @@ class LQRFLM(LocalControllerAlgorithm):
             prefix = f"prior{m}/"
             prior.load_state_arrays({k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)})
         if any(name.startswith("cost/") for name in arrays):
-            self.learned_cost = LearnedQuadraticCost(self.task.num_conditions, **self.hyper["cost_kwargs"])
+            self.learned_cost = self._new_learned_cost()
             self.learned_cost.load_state_arrays({k[5:]: v for k, v in arrays.items() if k.startswith("cost/")})
 
     # ------------------------------------------------------------------ fits

@@ -282,6 +282,9 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
     def _init_kwargs(self) -> dict[str, Any]:
         return {**super()._init_kwargs(), "policy_kwargs": dict(self.policy_kwargs)}
 
+    def _needs_cost_model(self) -> bool:
+        return self.hyper["local"] != "pi2"  # PI2's C-step reweights samples: no cost model, no dynamics
+
     # ------------------------------------------------------------------ setup
     def _setup_local(self) -> None:
         super()._setup_local()  # LQR-FLM's: dual variables, step multipliers, dynamics priors
@@ -326,7 +329,7 @@ class MDGPS(MDGPSCSteps, MDGPSStepRule, MDGPSNetworkFit, MDGPSRecall, LQRFLM):
     def _update_single_threaded(self, samples: TrajectorySamples) -> dict[str, float]:
         h = self.hyper
         started = time.perf_counter()
-        model = h["local"] != "pi2"
+        model = self._needs_cost_model()
         cost = self._quadratic_cost(samples) if model else None
         dynamics = self._fit_all(samples) if model else None
         fitted = time.perf_counter()
